@@ -1,0 +1,3 @@
+from coulomb_formation.cli import main
+
+main()

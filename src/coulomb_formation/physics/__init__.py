@@ -1,0 +1,1 @@
+"""Pure physics functions: Coulomb forces, sphere capacitance, gravity."""

@@ -1,0 +1,55 @@
+"""Debye-shielded Coulomb interaction between charged spheres.
+
+Shielded (Yukawa) potential energy of two point charges at distance l (seed paper Eq. 10):
+
+    V = k_c q_i q_j exp(-l / lambda) / l
+
+and the force magnitude along the line between them (positive = repulsive):
+
+    F = -dV/dl = k_c q_i q_j h(l) / l^2,   h(l) = (1 + l/lambda) exp(-l/lambda)
+
+lambda = inf is vacuum (h = 1). Sphere charge at potential V (isolated sphere of radius R):
+q = 4 pi eps0 R V in vacuum, q = 4 pi eps0 R V (1 + R/lambda) in a plasma (Schaub et al. 2004,
+"Spacecraft formation flying control using mutual electrostatic interactions", J. Astronaut. Sci.).
+"""
+
+import jax.numpy as jnp
+
+from coulomb_formation.constants import EPSILON_0
+
+
+def debye_factor(distance_m, debye_length_m):
+    """h(l) = (1 + l/lambda) exp(-l/lambda): the shielding factor of the force; 1 in vacuum."""
+    x = distance_m / debye_length_m  # 0 for lambda = inf
+    return (1.0 + x) * jnp.exp(-x)
+
+
+def shielded_potential_factor(distance_m, debye_length_m):
+    """exp(-l/lambda): the shielding factor of the potential energy; 1 in vacuum."""
+    return jnp.exp(-distance_m / debye_length_m)
+
+
+def coulomb_force(charge_product_C2, distance_m, coulomb_constant, debye_length_m):
+    """Force magnitude F = k_c Q h(l) / l^2 (N), positive = repulsive."""
+    h = debye_factor(distance_m, debye_length_m)
+    return coulomb_constant * charge_product_C2 * h / distance_m**2
+
+
+def coulomb_potential_energy(charge_product_C2, distance_m, coulomb_constant, debye_length_m):
+    """V = k_c Q exp(-l/lambda) / l (J), seed paper Eq. 10."""
+    return (
+        coulomb_constant
+        * charge_product_C2
+        * shielded_potential_factor(distance_m, debye_length_m)
+        / distance_m
+    )
+
+
+def sphere_charge(potential_V, radius_m, debye_length_m=jnp.inf):
+    """Charge (C) of an isolated sphere at potential V: q = 4 pi eps0 R V (1 + R/lambda)."""
+    return 4.0 * jnp.pi * EPSILON_0 * radius_m * potential_V * (1.0 + radius_m / debye_length_m)
+
+
+def sphere_potential(charge_C, radius_m, debye_length_m=jnp.inf):
+    """Potential (V) of an isolated sphere carrying charge q: inverse of `sphere_charge`."""
+    return charge_C / (4.0 * jnp.pi * EPSILON_0 * radius_m * (1.0 + radius_m / debye_length_m))
