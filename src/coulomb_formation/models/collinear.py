@@ -24,6 +24,7 @@ written control-affine as X'' = f(x) + g(x) u + d (paper Eq. 15) with u = (Q12, 
 
 import equinox as eqx
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from coulomb_formation.physics.coulomb import debye_factor
 
@@ -34,10 +35,10 @@ CONTROL_NAMES = ("Q12", "Q13", "Q23")
 class CollinearParams(eqx.Module):
     """Parameters of the reduced model (SI). debye_length_m = inf means vacuum."""
 
-    mean_motion: float  # rad/s
-    mass_kg: float
-    coulomb_constant: float  # N m^2 / C^2
-    debye_length_m: float
+    mean_motion: ArrayLike  # rad/s
+    mass_kg: ArrayLike
+    coulomb_constant: ArrayLike  # N m^2 / C^2
+    debye_length_m: ArrayLike
 
 
 def line_inertia_factor(l12, l23):
@@ -57,8 +58,10 @@ def mu(x, mean_motion):
     """mu = theta'^2 + (psi'+W)^2 cos^2 theta - W^2 (1 - 3 cos^2 theta cos^2 psi)."""
     th, ps, thd, psd = x[0], x[1], x[4], x[5]
     w = mean_motion
-    return thd**2 + (psd + w) ** 2 * jnp.cos(th) ** 2 - w**2 * (
-        1.0 - 3.0 * jnp.cos(th) ** 2 * jnp.cos(ps) ** 2
+    return (
+        thd**2
+        + (psd + w) ** 2 * jnp.cos(th) ** 2
+        - w**2 * (1.0 - 3.0 * jnp.cos(th) ** 2 * jnp.cos(ps) ** 2)
     )
 
 
@@ -69,7 +72,9 @@ def drift(x, params: CollinearParams):
     et = eta(x)
     m_ = mu(x, w)
     th_dd = -jnp.sin(th) * jnp.cos(th) * ((psd + w) ** 2 + 3 * w**2 * jnp.cos(ps) ** 2) - et * thd
-    ps_dd = 2 * thd * (psd + w) * jnp.tan(th) - 3 * w**2 * jnp.sin(ps) * jnp.cos(ps) - et * (psd + w)
+    ps_dd = (
+        2 * thd * (psd + w) * jnp.tan(th) - 3 * w**2 * jnp.sin(ps) * jnp.cos(ps) - et * (psd + w)
+    )
     return jnp.stack([th_dd, ps_dd, l12 * m_, l23 * m_])
 
 

@@ -1,0 +1,129 @@
+"""The ``coulomb`` command line: a thin layer over the library (no physics here).
+
+User errors (bad scenario, bad argument) print one line ``error: ...`` and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from coulomb_formation.scenario import ScenarioError
+
+app = typer.Typer(
+    name="coulomb",
+    help="Model, control and simulate Coulomb spacecraft formations.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+console = Console()
+err_console = Console(stderr=True)
+
+EXIT_USER_ERROR = 2
+
+
+class UserError(Exception):
+    """An error in the user's input: reported in one line, exit code 2."""
+
+
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="override a scenario key: KEY=VALUE (dotted key, TOML value)"),
+]
+
+
+@app.command()
+def run(
+    scenario: Annotated[str, typer.Argument(help="built-in scenario name or TOML file")] = "paper",
+    out: Annotated[Path | None, typer.Option(help="output folder (default runs/NAME)")] = None,
+    set_: SetOption = None,
+    figures: Annotated[bool, typer.Option(help="write the figures")] = True,
+) -> None:
+    """Simulate a scenario; write result.nc, summary.json and figures/."""
+    from coulomb_formation.results import write_run
+    from coulomb_formation.scenario import load_scenario
+    from coulomb_formation.simulate import simulate
+
+    start = time.perf_counter()
+    sc = load_scenario(scenario, set_ or [])
+    folder = out if out is not None else Path("runs") / sc.name
+    with console.status(f"simulating {sc.name} ({sc.duration_h:g} h)..."):
+        ds = simulate(sc)
+    ds.attrs["wall_time_s"] = time.perf_counter() - start
+    info = write_run(ds, folder, figures=figures)
+    _print_summary(info)
+    console.print(f"results in [bold]{folder}[/bold]")
+
+
+def _print_summary(info: dict) -> None:
+    table = Table(title=f"{info['scenario']} — {info['controller']} on the {info['model']} model")
+    table.add_column("quantity")
+    table.add_column(f"final (t = {info['duration_s'] / 3600:g} h)", justify="right")
+    table.add_column("peak |.|", justify="right")
+    units = {"theta": "rad", "psi": "rad", "l12": "m", "l23": "m"}
+    for key, value in info["final"].items():
+        unit = units.get(key, "C^2")
+        peak = info["peak_abs"].get(key)
+        table.add_row(f"{key} ({unit})", _fmt(value), _fmt(peak))
+    for key in ("F12", "F13", "F23", "q1", "q2", "q3"):
+        if key in info["peak_abs"]:
+            table.add_row(
+                f"{key} ({'N' if key[0] == 'F' else 'C'})", "", _fmt(info["peak_abs"][key])
+            )
+    console.print(table)
+    frac = info.get("realizable_fraction")
+    if frac is not None:
+        console.print(f"charge products realizable at {100 * frac:.1f}% of the samples")
+    console.print(
+        f"wall time {info['wall_time_s']:.2f} s (compilation included), "
+        f"{info.get('solver_steps')} solver steps"
+    )
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None else f"{x:.6g}"
+
+
+@app.command("list")
+def list_() -> None:
+    """List the built-in scenarios."""
+    from coulomb_formation.scenario import builtin_scenarios
+
+    for name, description in builtin_scenarios().items():
+        typer.echo(f"{name:24s} {description}")
+
+
+@app.command()
+def show(name: Annotated[str, typer.Argument(help="built-in scenario name or TOML file")]) -> None:
+    """Print a scenario's complete TOML (defaults filled in), valid as a scenario file."""
+    from coulomb_formation.scenario import load_scenario
+
+    sys.stdout.write(load_scenario(name).to_toml())
+
+
+def main() -> None:
+    """Entry point of the ``coulomb`` console script."""
+    try:
+        app(standalone_mode=False)
+    except (ScenarioError, UserError) as exc:
+        err_console.print(f"[red]error:[/red] {exc}", highlight=False)
+        sys.exit(EXIT_USER_ERROR)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        err_console.print("aborted")
+        sys.exit(130)
+    except Exception as exc:  # click usage errors
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            sys.exit(EXIT_USER_ERROR)
+        raise

@@ -1,0 +1,11 @@
+"""Controllers and charge allocation. Controllers are looked up by name in `registry`."""
+
+from coulomb_formation.control import sliding_mode as _sliding_mode  # noqa: F401  (registers)
+from coulomb_formation.control.registry import (
+    ControlContext,
+    available_controllers,
+    get_controller,
+    register_controller,
+)
+
+__all__ = ["ControlContext", "available_controllers", "get_controller", "register_controller"]

@@ -1,0 +1,94 @@
+"""Registry of named controllers.
+
+A controller is a pure JAX function ``law(t, x, ctx) -> u`` of the time t (s), the reduced state
+x (8,) = (theta, psi, l12, l23, and rates) and a `ControlContext`; it returns the charge products
+u = (Q12, Q13, Q23) in C^2. It is registered under a name together with a pydantic model of its
+settings (the keys of the scenario's ``[controller]`` table besides ``name``)::
+
+    class MyGains(pydantic.BaseModel):
+        model_config = pydantic.ConfigDict(extra="forbid")
+        kp: float = 1e-6
+
+    @register_controller("my-pd", MyGains)
+    def my_pd(t, x, ctx):
+        ...  # ctx.settings["kp"], ctx.params, ctx.target, ctx.disturbance(t)
+
+The law is traced by JAX (use jax.numpy, no Python branching on values), so the whole closed loop
+compiles to one XLA program and batches with vmap.
+"""
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import equinox as eqx
+import jax
+import pydantic
+
+from coulomb_formation.models.collinear import CollinearParams
+
+
+class ControlContext(eqx.Module):
+    """What a control law may use besides (t, x).
+
+    params: the model parameters the controller believes; target: X_d = (theta, psi, l12, l23)
+    (rad, rad, m, m); settings: the controller's numeric settings from the scenario (a dict of
+    arrays); disturbance: the disturbance model d(t) -> (4,) accelerations (use it only if the law
+    is meant to know the disturbance).
+    """
+
+    params: CollinearParams
+    target: jax.Array
+    settings: dict
+    disturbance: Callable = eqx.field(static=False)
+
+
+Law = Callable[[Any, jax.Array, ControlContext], jax.Array]
+
+
+@dataclass(frozen=True)
+class ControllerEntry:
+    name: str
+    law: Law
+    settings_model: type[pydantic.BaseModel]
+    description: str
+
+
+class _NoSettings(pydantic.BaseModel):
+    model_config = pydantic.ConfigDict(extra="forbid")
+
+
+_REGISTRY: dict[str, ControllerEntry] = {}
+
+
+def register_controller(
+    name: str,
+    settings_model: type[pydantic.BaseModel] | None = None,
+    description: str = "",
+) -> Callable[[Law], Law]:
+    """Decorator: register ``law`` under ``name`` with the pydantic model of its settings."""
+
+    def decorate(law: Law) -> Law:
+        doc = description or (law.__doc__ or "").strip().splitlines()[0:1]
+        _REGISTRY[name] = ControllerEntry(
+            name=name,
+            law=law,
+            settings_model=settings_model or _NoSettings,
+            description=doc if isinstance(doc, str) else (doc[0] if doc else ""),
+        )
+        return law
+
+    return decorate
+
+
+def get_controller(name: str) -> ControllerEntry:
+    """The registered controller ``name``; KeyError naming the known ones if absent."""
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        known = ", ".join(sorted(_REGISTRY))
+        raise KeyError(f"unknown controller {name!r}; known controllers: {known}") from None
+
+
+def available_controllers() -> list[str]:
+    return sorted(_REGISTRY)

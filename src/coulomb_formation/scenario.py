@@ -1,0 +1,267 @@
+"""Scenario files: schema, loading, ``--set`` overrides and the built-in scenarios.
+
+A scenario is a TOML document validated by the pydantic models below; unknown keys are errors.
+Every validation failure is raised as `ScenarioError`, whose message names the dotted key path.
+
+    >>> from coulomb_formation.scenario import load_scenario
+    >>> sc = load_scenario("paper", overrides=["controller.disturbance_known=false"])
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import pydantic
+import tomli_w
+from pydantic import BaseModel, ConfigDict, Field
+
+from coulomb_formation.constants import COULOMB_CONSTANT_CODATA, GEO_MEAN_MOTION
+
+
+class ScenarioError(ValueError):
+    """A scenario (file, built-in name or override) that cannot be used; the message says why."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+PositiveFinite = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class Orbit(_Section):
+    mean_motion: PositiveFinite = Field(GEO_MEAN_MOTION, description="rad/s")
+
+
+class Physics(_Section):
+    coulomb_constant: PositiveFinite = Field(COULOMB_CONSTANT_CODATA, description="N m^2/C^2")
+    debye_length_m: Annotated[float, Field(gt=0, allow_inf_nan=True)] = Field(
+        math.inf, description="Debye length, m; inf = vacuum"
+    )
+
+    @pydantic.field_validator("debye_length_m")
+    @classmethod
+    def _not_nan(cls, v: float) -> float:
+        if math.isnan(v):
+            raise ValueError("must be a positive number or inf (vacuum), not nan")
+        return v
+
+
+class Formation(_Section):
+    model: Literal["collinear"] = "collinear"
+    mass_kg: PositiveFinite = Field(100.0, description="mass of each craft, kg")
+
+
+class ReducedState(_Section):
+    """theta, psi (rad), l12, l23 (m) and their rates."""
+
+    theta: Finite = 0.0
+    psi: Finite = 0.0
+    l12: PositiveFinite = 40.0
+    l23: PositiveFinite = 30.0
+    theta_dot: Finite = 0.0
+    psi_dot: Finite = 0.0
+    l12_dot: Finite = 0.0
+    l23_dot: Finite = 0.0
+
+    def as_list(self) -> list[float]:
+        return [getattr(self, k) for k in type(self).model_fields]
+
+
+class Target(_Section):
+    """The static target configuration X_d."""
+
+    theta: Finite = 0.0
+    psi: Finite = 0.0
+    l12: PositiveFinite = 40.0
+    l23: PositiveFinite = 30.0
+
+    def as_list(self) -> list[float]:
+        return [self.theta, self.psi, self.l12, self.l23]
+
+
+class Controller(BaseModel):
+    """``name`` of a registered controller; the other keys are that controller's settings."""
+
+    model_config = ConfigDict(extra="allow")
+    name: str = "paper-smc"
+
+    def settings(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+class PaperDisturbanceSpec(_Section):
+    kind: Literal["paper"] = "paper"
+    a1: Finite = Field(1.76e-6, description="amplitude on l12, m/s^2")
+    w1: Finite = Field(1.3905e-5, description="rad/s")
+    a2: Finite = Field(2.33e-6, description="amplitude on l23, m/s^2")
+    w2: Finite = Field(3.4327e-5, description="rad/s")
+
+
+class NoDisturbanceSpec(_Section):
+    kind: Literal["none"] = "none"
+
+
+DisturbanceSpec = Annotated[PaperDisturbanceSpec | NoDisturbanceSpec, Field(discriminator="kind")]
+
+
+class Solver(_Section):
+    """Integrator settings (diffrax). Defaults chosen by benchmarks/solvers.py."""
+
+    method: Literal["tsit5", "dopri5", "dopri8", "kvaerno5"] = "tsit5"
+    rtol: PositiveFinite = 1e-9
+    atol: PositiveFinite = 1e-12
+    max_steps: Annotated[int, Field(gt=0)] = 200_000
+
+
+class Scenario(_Section):
+    name: str
+    description: str = ""
+    duration_h: PositiveFinite
+    output_dt_s: PositiveFinite = 60.0
+    orbit: Orbit = Orbit()
+    physics: Physics = Physics()
+    formation: Formation = Formation()
+    initial: ReducedState = ReducedState()
+    target: Target = Target()
+    controller: Controller = Controller()
+    disturbance: DisturbanceSpec = NoDisturbanceSpec()
+    solver: Solver = Solver()
+
+    @pydantic.model_validator(mode="after")
+    def _controller_settings(self) -> Scenario:
+        from coulomb_formation.control import get_controller
+
+        try:
+            entry = get_controller(self.controller.name)
+        except KeyError as exc:
+            raise ValueError(f"controller.name: {exc.args[0]}") from None
+        try:
+            entry.settings_model.model_validate(self.controller.settings())
+        except pydantic.ValidationError as exc:
+            raise ValueError(_format_errors(exc, prefix="controller")) from None
+        return self
+
+    def controller_settings(self) -> BaseModel:
+        """The controller's settings, validated by its registered model (defaults filled in)."""
+        from coulomb_formation.control import get_controller
+
+        entry = get_controller(self.controller.name)
+        return entry.settings_model.model_validate(self.controller.settings())
+
+    def to_toml(self) -> str:
+        """The complete scenario as TOML (defaults included), valid as a scenario file."""
+        data = self.model_dump(mode="python")
+        data["controller"] = {
+            "name": self.controller.name,
+            **self.controller_settings().model_dump(mode="python"),
+        }
+        return tomli_w.dumps(data)
+
+
+def _format_errors(exc: pydantic.ValidationError, prefix: str = "") -> str:
+    lines = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"])
+        key = ".".join(p for p in (prefix, loc) if p)
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        if err["type"] == "value_error" and msg.startswith("Value error, "):
+            msg = msg.removeprefix("Value error, ")
+        lines.append(f"{key}: {msg}" if key else msg)
+    return "; ".join(lines)
+
+
+def validate_scenario(data: dict[str, Any]) -> Scenario:
+    """Validate a raw scenario mapping; ScenarioError names every key at fault."""
+    try:
+        return Scenario.model_validate(data)
+    except pydantic.ValidationError as exc:
+        raise ScenarioError(_format_errors(exc)) from None
+
+
+# --- built-in scenarios -------------------------------------------------------------------------
+
+
+def _builtin_dir():
+    return resources.files("coulomb_formation") / "scenarios"
+
+
+def builtin_scenarios() -> dict[str, str]:
+    """Built-in scenario names and their one-line descriptions."""
+    out = {}
+    for entry in sorted(_builtin_dir().iterdir(), key=lambda p: p.name):
+        if entry.name.endswith(".toml"):
+            data = tomllib.loads(entry.read_text())
+            out[entry.name.removesuffix(".toml")] = data.get("description", "")
+    return out
+
+
+def read_scenario_data(source: str | Path) -> dict[str, Any]:
+    """The raw mapping of a built-in scenario name or a TOML file path."""
+    path = Path(source)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ScenarioError(f"scenario file not found: {path}")
+        text = path.read_text()
+    else:
+        name = str(source)
+        entry = _builtin_dir() / f"{name}.toml"
+        if not entry.is_file():
+            known = ", ".join(builtin_scenarios())
+            raise ScenarioError(f"unknown scenario {name!r}; built-in scenarios: {known}")
+        text = entry.read_text()
+        path = Path(f"{name}.toml")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: invalid TOML: {exc}") from None
+
+
+# --- overrides ---------------------------------------------------------------------------------
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` with KEY a dotted path and VALUE a TOML value (bare words are strings)."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ScenarioError(f"override {text!r}: expected KEY=VALUE with a dotted KEY")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """A copy of ``data`` with each ``KEY=VALUE`` override set at its dotted path."""
+    import copy
+
+    out = copy.deepcopy(data)
+    for text in overrides:
+        key, value = parse_override(text)
+        node = out
+        parts = key.split(".")
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ScenarioError(
+                    f"override {key}: {'.'.join(parts[: i + 1])} is a value, not a table"
+                )
+            node = child
+        node[parts[-1]] = value
+    return out
+
+
+def load_scenario(source: str | Path = "paper", overrides: list[str] | None = None) -> Scenario:
+    """Load a built-in scenario by name or a TOML file, apply overrides, validate."""
+    data = apply_overrides(read_scenario_data(source), overrides or [])
+    return validate_scenario(data)

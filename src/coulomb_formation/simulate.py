@@ -1,0 +1,218 @@
+"""One run of a scenario: model + controller + disturbance -> integrator -> xarray.Dataset.
+
+The closed loop x' = F(t, x) = [x_dot; f(x) + g(x) u(t, x) + d(t)] (paper Eq. 15) is integrated by
+diffrax in one jitted call; outputs are the states at the scenario's output times, and the
+commanded products, forces and charges evaluated from them afterwards.
+
+    >>> from coulomb_formation.scenario import load_scenario
+    >>> from coulomb_formation.simulate import simulate
+    >>> ds = simulate(load_scenario("paper"))
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import xarray as xr
+
+from coulomb_formation import __version__
+from coulomb_formation.control import ControlContext, get_controller
+from coulomb_formation.control.allocation import charges_from_products, is_realizable
+from coulomb_formation.models import collinear
+from coulomb_formation.models.disturbance import NoDisturbance, PaperDisturbance
+from coulomb_formation.scenario import Scenario
+
+SOLVERS = {
+    "tsit5": diffrax.Tsit5,
+    "dopri5": diffrax.Dopri5,
+    "dopri8": diffrax.Dopri8,
+    "kvaerno5": diffrax.Kvaerno5,
+}
+
+
+class ClosedLoop(eqx.Module):
+    """The reduced model closed by a control law: everything the vector field needs.
+
+    All numeric fields are pytree leaves, so a batch of closed loops (dispersed parameters,
+    gains, targets) vmaps through the same compiled solve.
+    """
+
+    params: collinear.CollinearParams
+    context: ControlContext
+    disturbance: Any
+    law: Any = eqx.field(static=True)
+
+    def control(self, t, x):
+        return self.law(t, x, self.context)
+
+    def __call__(self, t, x, args=None):
+        return collinear.state_derivative(x, self.control(t, x), self.params, self.disturbance(t))
+
+
+def model_params(scenario: Scenario) -> collinear.CollinearParams:
+    return collinear.CollinearParams(
+        mean_motion=jnp.asarray(scenario.orbit.mean_motion),
+        mass_kg=jnp.asarray(scenario.formation.mass_kg),
+        coulomb_constant=jnp.asarray(scenario.physics.coulomb_constant),
+        debye_length_m=jnp.asarray(scenario.physics.debye_length_m),
+    )
+
+
+def disturbance_model(scenario: Scenario):
+    spec = scenario.disturbance
+    if spec.kind == "paper":
+        return PaperDisturbance(
+            a1=jnp.asarray(spec.a1),
+            w1=jnp.asarray(spec.w1),
+            a2=jnp.asarray(spec.a2),
+            w2=jnp.asarray(spec.w2),
+        )
+    return NoDisturbance()
+
+
+def _settings_arrays(settings: dict[str, Any]) -> dict[str, Any]:
+    return {
+        k: jnp.asarray(v, dtype=bool if isinstance(v, bool) else float)
+        for k, v in settings.items()
+        if isinstance(v, bool | int | float | list)
+    }
+
+
+def closed_loop(scenario: Scenario, law=None) -> ClosedLoop:
+    """The closed loop of ``scenario``; ``law`` overrides the registered controller's law."""
+    entry = get_controller(scenario.controller.name)
+    params = model_params(scenario)
+    dist = disturbance_model(scenario)
+    settings = scenario.controller_settings().model_dump()
+    ctx = ControlContext(
+        params=params,
+        target=jnp.asarray(scenario.target.as_list()),
+        settings=_settings_arrays(settings),
+        disturbance=dist,
+    )
+    return ClosedLoop(params=params, context=ctx, disturbance=dist, law=law or entry.law)
+
+
+def output_times(duration_s: float, output_dt_s: float) -> np.ndarray:
+    """0, dt, 2 dt, ... and the end time exactly (the last sample is at ``duration_s``)."""
+    n = int(np.floor(duration_s / output_dt_s + 1e-9))
+    ts = np.arange(n + 1) * output_dt_s
+    if duration_s - ts[-1] > 1e-9 * duration_s:
+        ts = np.append(ts, duration_s)
+    ts[-1] = duration_s
+    return ts
+
+
+@eqx.filter_jit
+def solve(loop: ClosedLoop, x0, ts, method: str, rtol, atol, max_steps: int):
+    """Integrate the closed loop from x0 at ts[0]; states at ts, diffrax result code, steps."""
+    solver = SOLVERS[method]()
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(loop),
+        solver,
+        t0=ts[0],
+        t1=ts[-1],
+        dt0=None,
+        y0=x0,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
+        max_steps=max_steps,
+        throw=False,
+    )
+    return sol.ys, sol.result._value, sol.stats["num_steps"]
+
+
+@eqx.filter_jit
+def outputs(loop: ClosedLoop, ts, ys):
+    """Commanded products, forces, realizability and charges at the saved samples."""
+    u = jax.vmap(loop.control)(ts, ys)
+    forces = jax.vmap(collinear.pair_forces, in_axes=(0, 0, None))(ys, u, loop.params)
+    return u, forces, is_realizable(u), charges_from_products(u)
+
+
+def simulate(scenario: Scenario, law=None) -> xr.Dataset:
+    """Run ``scenario`` and return its results as an xarray Dataset (see `to_dataset`)."""
+    loop = closed_loop(scenario, law)
+    ts = jnp.asarray(output_times(scenario.duration_h * 3600.0, scenario.output_dt_s))
+    x0 = jnp.asarray(scenario.initial.as_list())
+    cfg = scenario.solver
+    start = time.perf_counter()
+    ys, result, steps = solve(loop, x0, ts, cfg.method, cfg.rtol, cfg.atol, cfg.max_steps)
+    u, forces, ok, q = outputs(loop, ts, ys)
+    ys = np.asarray(ys)
+    wall = time.perf_counter() - start
+    ds = to_dataset(
+        scenario,
+        np.asarray(ts),
+        ys,
+        np.asarray(u),
+        np.asarray(forces),
+        np.asarray(ok),
+        np.asarray(q),
+    )
+    ds.attrs["solver_steps"] = int(steps)
+    ds.attrs["solver_result"] = int(result)
+    ds.attrs["wall_time_s"] = wall
+    return ds
+
+
+_UNITS = {
+    "theta": "rad",
+    "psi": "rad",
+    "l12": "m",
+    "l23": "m",
+    "theta_dot": "rad/s",
+    "psi_dot": "rad/s",
+    "l12_dot": "m/s",
+    "l23_dot": "m/s",
+}
+_LONG = {
+    "theta": "out-of-plane angle of the line",
+    "psi": "in-plane angle of the line from radial",
+    "l12": "distance craft 1-2",
+    "l23": "distance craft 2-3",
+}
+
+
+def to_dataset(scenario, ts, ys, u, forces, realizable, q) -> xr.Dataset:
+    """Results with units in attributes and the complete scenario TOML as an attribute."""
+    data = {}
+    for i, name in enumerate(collinear.STATE_NAMES):
+        attrs = {"units": _UNITS[name]}
+        if name in _LONG:
+            attrs["long_name"] = _LONG[name]
+        data[name] = ("time", ys[:, i], attrs)
+    for i, name in enumerate(collinear.CONTROL_NAMES):
+        data[name] = ("time", u[:, i], {"units": "C^2", "long_name": f"charge product {name}"})
+    for i, pair in enumerate(("12", "13", "23")):
+        data[f"F{pair}"] = (
+            "time",
+            forces[:, i],
+            {"units": "N", "long_name": f"Coulomb force {pair}, positive = repulsive"},
+        )
+    data["realizable"] = (
+        "time",
+        realizable,
+        {"long_name": "products realizable by real charges (Q12 Q13 Q23 >= 0)"},
+    )
+    for i in range(3):
+        data[f"q{i + 1}"] = (
+            "time",
+            q[:, i],
+            {"units": "C", "long_name": f"charge of craft {i + 1}, NaN if not realizable"},
+        )
+    ds = xr.Dataset(data, coords={"time": ("time", ts, {"units": "s"})})
+    ds.attrs.update(
+        scenario=scenario.name,
+        scenario_toml=scenario.to_toml(),
+        coulomb_formation_version=__version__,
+        model=scenario.formation.model,
+        controller=scenario.controller.name,
+    )
+    return ds
