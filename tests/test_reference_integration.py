@@ -1,8 +1,9 @@
 """The project's `coulomb run paper` against the independent SciPy reference, over 24 h.
 
-The project side is the command line exactly as a user runs it (`coulomb run paper --out DIR`,
-through typer's CliRunner on `coulomb_formation.cli.app`), with the scenario's own settings and
-the project's default solver (nothing overridden), read back from DIR/result.nc. The reference
+The project side is the command line exactly as a user runs it (`coulomb run paper --out DIR`
+through typer's CliRunner on `coulomb_formation.cli.app`, the session fixture `paper_run` of
+tests/conftest.py), with the scenario's own settings and the project's default solver (nothing
+overridden), read back from DIR/result.nc. The reference
 side is tests/reference/scipy_collinear.py (NumPy/SciPy DOP853 at rtol 1e-12, atol 1e-14),
 which imports nothing from the package and is accurate to ~1e-14 rad / 1e-11 m over the day
 (its docstring's tolerance study), so every difference found here is the project's.
@@ -16,10 +17,7 @@ import tomllib
 
 import numpy as np
 import pytest
-import xarray as xr
-from coulomb_formation.cli import app
 from reference.scipy_collinear import paper_smc_products, simulate_paper
-from typer.testing import CliRunner
 
 DAY = 86400.0
 ANGLE_TOL = 1e-6  # rad
@@ -28,12 +26,10 @@ STATE_NAMES = ("theta", "psi", "l12", "l23", "theta_dot", "psi_dot", "l12_dot", 
 
 
 @pytest.fixture(scope="module")
-def cli_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("paper_run")
-    result = CliRunner().invoke(app, ["run", "paper", "--out", str(out), "--no-figures"])
-    assert result.exit_code == 0, (result.output, result.exception)
-    with xr.open_dataset(out / "result.nc", engine="h5netcdf") as ds:
-        ds = ds.load()
+def cli_run(paper_run):
+    """result.nc of the session's ``coulomb run paper --out DIR`` (tests/conftest.py)."""
+    out, ds, _, _ = paper_run
+    assert (out / "result.nc").is_file()
     return ds
 
 
