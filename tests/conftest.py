@@ -1,12 +1,16 @@
-"""Shared fixtures: one paper run through the CLI, reused by every test that reads its files."""
+"""Shared fixtures: one paper run through the CLI, reused by every test that reads its files;
+the paper's reduced-model parameters for the truth-model and analysis tests."""
 
 import json
 
+import numpy as np
 import pytest
 import xarray as xr
 from typer.testing import CliRunner
 
 from coulomb_formation.cli import app
+from coulomb_formation.constants import COULOMB_CONSTANT_PAPER, GEO_MEAN_MOTION
+from coulomb_formation.models.collinear import CollinearParams
 
 
 @pytest.fixture(scope="session")
@@ -23,3 +27,14 @@ def paper_run(tmp_path_factory, runner):
     ds = xr.load_dataset(out / "result.nc", engine="h5netcdf")
     info = json.loads((out / "summary.json").read_text())
     return out, ds, info, result
+
+
+@pytest.fixture(scope="session")
+def paper_params() -> CollinearParams:
+    """The seed paper's reduced-model parameters at GEO (m = 100 kg, k_c = 8.99e9, vacuum)."""
+    return CollinearParams(
+        mean_motion=GEO_MEAN_MOTION,
+        mass_kg=100.0,
+        coulomb_constant=COULOMB_CONSTANT_PAPER,
+        debye_length_m=np.inf,
+    )

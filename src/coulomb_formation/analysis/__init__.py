@@ -1,0 +1,1 @@
+"""Analysis tools: static equilibria and their charges, linearisation and modes."""

@@ -1,0 +1,204 @@
+"""Linearisation of the reduced and the Cartesian model about a static configuration; named modes.
+
+Both models are linearised with exact Jacobians (jax.jacfwd) of their first-order vector fields
+with the charges (Cartesian) or the charge products (reduced) held constant:
+
+    d(dx)/dt = A dx,  A = d f(x, u)/dx at (x_eq, u_eq).
+
+Eigenvalues lambda are reported in rad/s, in units of the mean motion W, and as periods
+2 pi/|Im lambda| in hours; a mode is flagged unstable when Re lambda > tol * W (tol = 1e-4
+by default: the Jordan block of the centre of mass's along-track drift (double zero eigenvalue)
+splits into +-sqrt(perturbation); with exact gravity, whose collinear placement is off equilibrium
+by ~l^2/r_c, that gives about 2e-6 W (an e-folding time of centuries), while the physical
+instabilities are O(W)).
+
+Naming. Every eigenvector's position part is mapped to craft displacements (reduced model:
+through the Jacobian of `collinear.craft_positions`) and projected, in the mass-weighted metric
+(sqrt(m_i) dr_i), on an orthonormal basis of the 9 displacements of three collinear craft at
+offsets s_i along the line b1:
+
+- centre of mass (3): all craft translate together;
+- length (2): displacements along b1 that keep the centre of mass, i.e. changes of l12, l23;
+- in-plane / out-of-plane libration (1 + 1): rigid rotation about the centre of mass,
+  displacement s_i t along a transverse direction t;
+- middle-craft transverse, in-plane / out-of-plane (1 + 1): the remaining transverse pattern,
+  orthogonal to translation and rotation (craft 2 leaves the line: absent in the reduced model).
+
+"In-plane" is t_in = z x b1 (normalised) and "out-of-plane" t_out = b1 x t_in. For a line along the
+orbit normal both transverse directions lie in the orbit plane; they are then called "radial" and
+"along-track". The mode's name is the class with the largest share of |projection|^2 (the shares
+are returned too).
+"""
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.typing import ArrayLike
+
+from coulomb_formation.models import cartesian, collinear
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One eigenvalue of a linearisation and the name of its dominant motion."""
+
+    eigenvalue: complex  # rad/s
+    mean_motion: float  # W, rad/s
+    name: str
+    share: float  # fraction of the mode's (mass-weighted) displacement in the named class
+    unstable: bool
+
+    @property
+    def in_units_of_W(self) -> complex:
+        return self.eigenvalue / self.mean_motion
+
+    @property
+    def period_h(self) -> float:
+        """2 pi / |Im lambda| in hours (inf for a non-oscillating mode)."""
+        im = abs(self.eigenvalue.imag)
+        return float(2 * np.pi / im / 3600.0) if im > 0 else float("inf")
+
+    def as_dict(self) -> dict:
+        return {
+            "re": float(self.eigenvalue.real),
+            "im": float(self.eigenvalue.imag),
+            "re_W": float(self.in_units_of_W.real),
+            "im_W": float(self.in_units_of_W.imag),
+            "period_h": self.period_h if np.isfinite(self.period_h) else None,
+            "name": self.name,
+            "share": self.share,
+            "unstable": self.unstable,
+        }
+
+
+_reduced_jac = jax.jit(jax.jacfwd(collinear.state_derivative))
+
+
+@jax.jit
+def _cartesian_jac(y, q, params):
+    def field(yf):
+        return cartesian.state_derivative(yf.reshape(y.shape), q, params).reshape(-1)
+
+    return jax.jacfwd(field)(y.reshape(-1))
+
+
+_craft_positions_jac = jax.jit(jax.jacfwd(collinear.craft_positions))
+
+
+def reduced_jacobian(x_eq: ArrayLike, products_C2: ArrayLike, params: collinear.CollinearParams):
+    """A = d/dx of the reduced model's first-order field at x_eq, (8, 8), products constant."""
+    x = jnp.asarray(x_eq, dtype=float)
+    return np.asarray(_reduced_jac(x, jnp.asarray(products_C2, dtype=float), params))
+
+
+def cartesian_jacobian(y_eq: ArrayLike, charges_C: ArrayLike, params: cartesian.CartesianParams):
+    """A = d/dy of the truth model's field at y_eq (N, 6), flattened row-major: (6N, 6N)."""
+    y = jnp.asarray(y_eq, dtype=float)
+    return np.asarray(_cartesian_jac(y, jnp.asarray(charges_C, dtype=float), params))
+
+
+def _transverse_directions(b: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[str, str]]:
+    z = np.array([0.0, 0.0, 1.0])
+    t_in = np.cross(z, b)
+    if np.linalg.norm(t_in) < 1e-9:  # line along the orbit normal
+        return np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), ("radial", "along-track")
+    t_in /= np.linalg.norm(t_in)
+    return t_in, np.cross(b, t_in), ("in-plane", "out-of-plane")
+
+
+def mode_basis(positions_m: ArrayLike, masses_kg: ArrayLike) -> tuple[np.ndarray, list[str]]:
+    """Orthonormal (mass-weighted) basis of the 9 displacements of 3 collinear craft, and names.
+
+    Returns B (9, 9) whose columns are basis vectors of sqrt(m_i) dr_i (flattened row-major), and
+    the class name of each column.
+    """
+    r = np.asarray(positions_m, dtype=float)
+    m = np.asarray(masses_kg, dtype=float)
+    sm = np.sqrt(m)
+    com = m @ r / m.sum()
+    b = r[2] - r[0]
+    b /= np.linalg.norm(b)
+    s = (r - com) @ b  # offsets along the line
+    t_in, t_out, (n_in, n_out) = _transverse_directions(b)
+
+    def orthonormalise(vectors):  # Gram-Schmidt on the craft weights (3,)
+        out = []
+        for v in vectors:
+            w = v - sum((v @ e) * e for e in out)
+            out.append(w / np.linalg.norm(w))
+        return out
+
+    # craft weight patterns in the mass-weighted metric: translation, rotation, remainder
+    trans, rot, bend = orthonormalise([sm, sm * s, np.array([1.0, -1.0, 1.0])])
+    cols, names = [], []
+    for axis in np.eye(3):
+        cols.append(np.outer(trans, axis).reshape(-1))
+        names.append("centre of mass")
+    for w in (rot, bend):  # along the line: the two length patterns
+        cols.append(np.outer(w, b).reshape(-1))
+        names.append("length")
+    for t, label in ((t_in, n_in), (t_out, n_out)):
+        cols.append(np.outer(rot, t).reshape(-1))
+        names.append(f"{label} libration")
+        cols.append(np.outer(bend, t).reshape(-1))
+        names.append(f"middle-craft transverse ({label})")
+    return np.stack(cols, axis=1), names
+
+
+def _name_modes(
+    vecs_disp: np.ndarray, masses_kg: np.ndarray, basis, names
+) -> list[tuple[str, float]]:
+    """vecs_disp: (9, k) complex craft displacements of k eigenvectors."""
+    sm = np.repeat(np.sqrt(masses_kg), 3)[:, None]
+    coeff = basis.T @ (sm * vecs_disp)
+    energy = np.abs(coeff) ** 2
+    labels = sorted(set(names))
+    out = []
+    for j in range(vecs_disp.shape[1]):
+        tot = energy[:, j].sum()
+        per = {lab: energy[[i for i, n in enumerate(names) if n == lab], j].sum() for lab in labels}
+        lab = max(per, key=lambda k: per[k])
+        out.append((lab, float(per[lab] / tot) if tot > 0 else 0.0))
+    return out
+
+
+def _modes(a: np.ndarray, disp: np.ndarray, masses, basis, names, w: float, tol: float):
+    lam, vec = np.linalg.eig(a)
+    order = np.lexsort((lam.real, np.abs(lam.imag)))
+    lam, vec = lam[order], vec[:, order]
+    named = _name_modes(disp @ vec, masses, basis, names)
+    return [
+        Mode(complex(lv), w, n, s, bool(lv.real > tol * w))
+        for lv, (n, s) in zip(lam, named, strict=True)
+    ]
+
+
+def reduced_modes(
+    x_eq: ArrayLike, products_C2: ArrayLike, params: collinear.CollinearParams, tol: float = 1e-4
+) -> list[Mode]:
+    """Eigenvalues of the reduced model linearised at x_eq with constant products, named."""
+    x_eq = np.asarray(x_eq, dtype=float)
+    a = reduced_jacobian(x_eq, products_C2, params)
+    jpos = np.asarray(_craft_positions_jac(jnp.asarray(x_eq))).reshape(9, 8)
+    masses = np.full(3, float(params.mass_kg))
+    basis, names = mode_basis(np.asarray(collinear.craft_positions(jnp.asarray(x_eq))), masses)
+    return _modes(a, jpos, masses, basis, names, float(params.mean_motion), tol)
+
+
+def cartesian_modes(
+    y_eq: ArrayLike, charges_C: ArrayLike, params: cartesian.CartesianParams, tol: float = 1e-4
+) -> list[Mode]:
+    """Eigenvalues of the truth model (three craft) linearised at y_eq, charges constant, named."""
+    y_eq = np.asarray(y_eq, dtype=float)
+    a = cartesian_jacobian(y_eq, charges_C, params)
+    n = y_eq.shape[0]
+    if n != 3:
+        raise ValueError("mode naming is defined for three craft")
+    # position rows of the flattened (N, 6) state
+    pos_rows = np.array([6 * i + k for i in range(n) for k in range(3)])
+    disp = np.eye(6 * n)[pos_rows]
+    masses = np.asarray(params.masses_kg, dtype=float)
+    basis, names = mode_basis(y_eq[:, :3], masses)
+    return _modes(a, disp, masses, basis, names, float(params.mean_motion), tol)
