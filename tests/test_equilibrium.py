@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from coulomb_formation.analysis import equilibrium as E
+from coulomb_formation.control.allocation import charges_from_products
 from coulomb_formation.models.collinear import CollinearParams
 from coulomb_formation.models.conversions import cartesian_params_from_collinear
 
@@ -92,17 +93,15 @@ def test_charges_reproduce_products():
     rng = np.random.default_rng(5)
     q = rng.normal(scale=2e-6, size=(50, 3))
     u = np.stack([q[:, 0] * q[:, 1], q[:, 0] * q[:, 2], q[:, 1] * q[:, 2]], axis=1)
-    back = np.asarray(E.charges_from_products(u))
+    back = np.asarray(charges_from_products(u))
     np.testing.assert_allclose(np.abs(back), np.abs(q), rtol=1e-12)
     prod = np.stack([back[:, 0] * back[:, 1], back[:, 0] * back[:, 2], back[:, 1] * back[:, 2]], 1)
     np.testing.assert_allclose(prod, u, rtol=1e-12)
     # not realizable: negative product, or exactly one zero
-    bad = np.asarray(
-        E.charges_from_products(np.array([[1e-12, 1e-12, -1e-12], [0.0, 1e-12, 1e-12]]))
-    )
+    bad = np.asarray(charges_from_products(np.array([[1e-12, 1e-12, -1e-12], [0.0, 1e-12, 1e-12]])))
     assert np.all(np.isnan(bad))
     # two zeros: q1 = 0 and q2 q3 = Q23
-    two = np.asarray(E.charges_from_products(np.array([0.0, 0.0, -4e-12])))
+    two = np.asarray(charges_from_products(np.array([0.0, 0.0, -4e-12])))
     np.testing.assert_allclose(two, [0.0, 2e-6, -2e-6], atol=1e-18)
 
 

@@ -43,7 +43,8 @@ Realizability and charges
 -------------------------
 Products come from real charges only if Q12 Q13 Q23 >= 0 (physics.md). Exactly: all three
 non-zero with positive product (q1^2 = Q12 Q13/Q23, q2^2 = Q12 Q23/Q13, q3^2 = Q13 Q23/Q12), or at
-least two of them zero. Along the family P(Q13) = Q12(Q13) Q13 Q23(Q13) is a cubic with the roots
+least two of them zero (control/allocation.py). Along the family P(Q13) = Q12(Q13) Q13 Q23(Q13)
+is a cubic with the roots
 0, -Q12_0/d12, -Q23_0/d23, so the realizable set is a union of intervals found in closed form.
 
 The realizable member with the smallest max_i |q_i| is found analytically: q_i^2 are rational in
@@ -62,10 +63,10 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array
 from jax.typing import ArrayLike
 from numpy.polynomial import polynomial as P
 
+from coulomb_formation.control.allocation import charges_from_products, is_realizable
 from coulomb_formation.models import cartesian, collinear
 from coulomb_formation.models.conversions import reduced_to_cartesian
 from coulomb_formation.physics.coulomb import coulomb_force, sphere_potential
@@ -109,36 +110,6 @@ def product_family(x: ArrayLike, params: collinear.CollinearParams) -> ProductFa
     u0 = np.linalg.solve(a, -f_len)
     d = np.linalg.solve(a, -g_len[:, 1])
     return ProductFamily(base=np.array([u0[0], 0.0, u0[1]]), direction=np.array([d[0], 1.0, d[1]]))
-
-
-@jax.jit
-def is_realizable(products: ArrayLike) -> Array:
-    """True where real charges give these products (module docstring), shape (...)."""
-    u = jnp.asarray(products, dtype=float)
-    p = u[..., 0] * u[..., 1] * u[..., 2]
-    zeros = jnp.sum(u == 0.0, axis=-1)
-    return (p > 0.0) | (zeros >= 2)
-
-
-@jax.jit
-def charges_from_products(products: ArrayLike) -> Array:
-    """Charges (q1, q2, q3) in C giving (Q12, Q13, Q23); NaN where not realizable, shape (..., 3).
-
-    q and -q give the same products; the first non-zero charge is returned positive. With two
-    products zero the split of the third is chosen balanced (|q_i| = |q_j|).
-    """
-    u = jnp.asarray(products, dtype=float)
-    q12, q13, q23 = u[..., 0], u[..., 1], u[..., 2]
-    generic = q12 * q13 * q23 > 0.0
-    safe = jnp.where(generic[..., None], u, 1.0)
-    q1 = jnp.sqrt(safe[..., 0] * safe[..., 1] / safe[..., 2])
-    q_generic = jnp.stack([q1, safe[..., 0] / q1, safe[..., 1] / q1], axis=-1)
-    # two (or three) zeros: the non-zero product Q_ij (if any) split as sqrt|Q|, sign(Q) sqrt|Q|
-    r12, r13, r23 = (jnp.sqrt(jnp.abs(v)) for v in (q12, q13, q23))
-    s12, s13, s23 = (jnp.sign(v) for v in (q12, q13, q23))
-    q_sparse = jnp.stack([r12 + r13, s12 * r12 + r23, s13 * r13 + s23 * r23], axis=-1)
-    out = jnp.where(generic[..., None], q_generic, q_sparse)
-    return jnp.where(is_realizable(u)[..., None], out, jnp.nan)
 
 
 def realizable_intervals(family: ProductFamily) -> list[tuple[float, float]]:
@@ -297,7 +268,7 @@ def equilibrium(
     u = fam.at(q13)
     q = np.asarray(charges_from_products(u))
     dist = np.array([l12_m, l12_m + l23_m, l23_m])
-    lam = float(params.debye_length_m)
+    lam = float(np.asarray(params.debye_length_m))
     forces = np.asarray(coulomb_force(u, dist, params.coulomb_constant, lam))
     return Equilibrium(
         configuration=configuration,

@@ -182,9 +182,9 @@ def reduced_modes(
     x_eq = np.asarray(x_eq, dtype=float)
     a = reduced_jacobian(x_eq, products_C2, params)
     jpos = np.asarray(_craft_positions_jac(jnp.asarray(x_eq))).reshape(9, 8)
-    masses = np.full(3, float(params.mass_kg))
+    masses = np.full(3, float(np.asarray(params.mass_kg)))
     basis, names = mode_basis(np.asarray(collinear.craft_positions(jnp.asarray(x_eq))), masses)
-    return _modes(a, jpos, masses, basis, names, float(params.mean_motion), tol)
+    return _modes(a, jpos, masses, basis, names, float(np.asarray(params.mean_motion)), tol)
 
 
 def cartesian_modes(
@@ -201,4 +201,4 @@ def cartesian_modes(
     disp = np.eye(6 * n)[pos_rows]
     masses = np.asarray(params.masses_kg, dtype=float)
     basis, names = mode_basis(y_eq[:, :3], masses)
-    return _modes(a, disp, masses, basis, names, float(params.mean_motion), tol)
+    return _modes(a, disp, masses, basis, names, float(np.asarray(params.mean_motion)), tol)
