@@ -55,6 +55,10 @@ class Physics(_Section):
 class Formation(_Section):
     model: Literal["collinear"] = "collinear"
     mass_kg: PositiveFinite = Field(100.0, description="mass of each craft, kg")
+    radius_m: PositiveFinite = Field(1.0, description="radius of each craft's sphere, m")
+    max_potential_V: Annotated[float, Field(gt=0)] = Field(
+        math.inf, description="largest |sphere potential|, V; inf = no limit"
+    )
 
 
 class ReducedState(_Section):

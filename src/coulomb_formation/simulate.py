@@ -23,9 +23,14 @@ import xarray as xr
 
 from coulomb_formation import __version__
 from coulomb_formation.control import ControlContext, get_controller
-from coulomb_formation.control.allocation import charges_from_products, is_realizable
+from coulomb_formation.control.allocation import (
+    charges_from_products,
+    is_realizable,
+    products_from_charges,
+)
 from coulomb_formation.models import collinear
 from coulomb_formation.models.disturbance import NoDisturbance, PaperDisturbance
+from coulomb_formation.physics.coulomb import sphere_charge
 from coulomb_formation.scenario import Scenario
 
 SOLVERS = {
@@ -47,9 +52,17 @@ class ClosedLoop(eqx.Module):
     context: ControlContext
     disturbance: Any
     law: Any = eqx.field(static=True)
+    law_output: str = eqx.field(static=True, default="products")
 
     def control(self, t, x):
-        return self.law(t, x, self.context)
+        """The charge products (Q12, Q13, Q23) in C^2 commanded at (t, x)."""
+        out = self.law(t, x, self.context)
+        return products_from_charges(out) if self.law_output == "charges" else out
+
+    def charges(self, t, x):
+        """The craft charges (C): the law's own, or those realizing its products (NaN if none)."""
+        out = self.law(t, x, self.context)
+        return out if self.law_output == "charges" else charges_from_products(out)
 
     def __call__(self, t, x, args=None):
         return collinear.state_derivative(x, self.control(t, x), self.params, self.disturbance(t))
@@ -76,6 +89,12 @@ def disturbance_model(scenario: Scenario):
     return NoDisturbance()
 
 
+def charge_limit(scenario: Scenario) -> float:
+    """Largest |q| (C) of each craft: its sphere at formation.max_potential_V (inf: no limit)."""
+    f = scenario.formation
+    return float(sphere_charge(f.max_potential_V, f.radius_m, scenario.physics.debye_length_m))
+
+
 def _settings_arrays(settings: dict[str, Any]) -> dict[str, Any]:
     return {
         k: jnp.asarray(v, dtype=bool if isinstance(v, bool) else float)
@@ -95,8 +114,15 @@ def closed_loop(scenario: Scenario, law=None) -> ClosedLoop:
         target=jnp.asarray(scenario.target.as_list()),
         settings=_settings_arrays(settings),
         disturbance=dist,
+        charge_limit_C=jnp.full(3, charge_limit(scenario)),
     )
-    return ClosedLoop(params=params, context=ctx, disturbance=dist, law=law or entry.law)
+    return ClosedLoop(
+        params=params,
+        context=ctx,
+        disturbance=dist,
+        law=law or entry.law,
+        law_output=entry.output if law is None else "products",
+    )
 
 
 def output_times(duration_s: float, output_dt_s: float) -> np.ndarray:
@@ -133,7 +159,7 @@ def outputs(loop: ClosedLoop, ts, ys):
     """Commanded products, forces, realizability and charges at the saved samples."""
     u = jax.vmap(loop.control)(ts, ys)
     forces = jax.vmap(collinear.pair_forces, in_axes=(0, 0, None))(ys, u, loop.params)
-    return u, forces, is_realizable(u), charges_from_products(u)
+    return u, forces, is_realizable(u), jax.vmap(loop.charges)(ts, ys)
 
 
 def simulate(scenario: Scenario, law=None) -> xr.Dataset:

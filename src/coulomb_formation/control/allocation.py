@@ -9,6 +9,7 @@ product triple of non-zero members is realizable by real charges iff Q12 Q13 Q23
 up to one overall sign (we take q1 >= 0, then sign(q2) = sign(Q12), sign(q3) = sign(Q13)).
 """
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -46,3 +47,118 @@ def charges_from_products(u):
     q_sparse = jnp.stack([r12 + r13, s12 * r12 + r23, s13 * r13 + s23 * r23], axis=-1)
     out = jnp.where(generic[..., None], q_generic, q_sparse)
     return jnp.where(is_realizable(u)[..., None], out, jnp.nan)
+
+
+def products_from_charges(q):
+    """(Q12, Q13, Q23) = (q1 q2, q1 q3, q2 q3) from charges (..., 3)."""
+    return jnp.stack([q[..., 0] * q[..., 1], q[..., 0] * q[..., 2], q[..., 1] * q[..., 2]], -1)
+
+
+def sphere_charge_limit(radius_m, max_potential_V, debye_length_m=jnp.inf):
+    """Largest |q| (C) of a sphere of radius R held at |V| <= V_max: 4 pi eps0 R V_max (1 + R/lam).
+
+    Isolated-sphere capacitance with Debye shielding (physics.md, "Physical plausibility").
+    """
+    from coulomb_formation.physics.coulomb import sphere_charge
+
+    return sphere_charge(max_potential_V, radius_m, debye_length_m)
+
+
+def product_family(g_lengths, b):
+    """All products u with g_l u = b: u(alpha) = u_p + alpha n (g_l is 2x3 of rank 2).
+
+    u_p = g_l^+ b is the minimum-norm member (the paper's choice), n = r1 x r2 / |r1 x r2| spans
+    the null space of g_l (r1, r2 its rows).
+    """
+    n = jnp.cross(g_lengths[0], g_lengths[1])
+    n = n / jnp.linalg.norm(n)
+    u_p = jnp.linalg.pinv(g_lengths) @ b
+    return u_p, n
+
+
+def _normalised_charge_sq(u, q_max):
+    """max_i q_i^2 / q_max_i^2 of the charges realizing u; inf where u is not realizable."""
+    q12, q13, q23 = u[..., 0], u[..., 1], u[..., 2]
+    q_sq = jnp.stack([q12 * q13 / q23, q12 * q23 / q13, q13 * q23 / q12], -1)
+    cost = jnp.max(jnp.abs(q_sq) / q_max**2, axis=-1)
+    ok = is_realizable(u) & jnp.isfinite(cost)
+    return jnp.where(ok, cost, jnp.inf)
+
+
+_GRID = 256
+_GOLDEN_ITERATIONS = 60
+
+
+def min_max_charge_member(u_p, n, q_max, scale):
+    """alpha of the realizable family member whose largest |q_i| / q_max_i is smallest.
+
+    Minimises J(alpha) = max_i q_i(alpha)^2 / q_max_i^2 over the realizable set
+    {alpha : prod_i (u_p,i + alpha n_i) >= 0}. J -> inf at every end of every realizable interval
+    (a charge diverges where a product in a denominator vanishes, and as |alpha| -> inf), so the
+    minimum is interior: a grid over alpha = scale tan(pi (t - 1/2)), t in (0, 1), brackets it and
+    a golden-section search refines it (to ~1e-12 relative in t).
+    """
+    t = (jnp.arange(_GRID) + 0.5) / _GRID
+
+    def alpha_of(tt):
+        return scale * jnp.tan(jnp.pi * (tt - 0.5))
+
+    def cost(tt):
+        a = alpha_of(tt)
+        return _normalised_charge_sq(u_p[None, :] + a[..., None] * n[None, :], q_max)
+
+    costs = cost(t)
+    k = jnp.argmin(costs)
+    lo = jnp.maximum(t[k] - 1.0 / _GRID, 1e-12)
+    hi = jnp.minimum(t[k] + 1.0 / _GRID, 1.0 - 1e-12)
+    inv_phi = (jnp.sqrt(5.0) - 1.0) / 2.0
+
+    def step(_, bracket):
+        lo, hi = bracket
+        c = hi - inv_phi * (hi - lo)
+        d = lo + inv_phi * (hi - lo)
+        fc, fd = cost(jnp.stack([c, d]))
+        return jnp.where(fc < fd, jnp.stack([lo, d]), jnp.stack([c, hi]))
+
+    lo, hi = jax.lax.fori_loop(0, _GOLDEN_ITERATIONS, step, jnp.stack([lo, hi]))
+    t_best = 0.5 * (lo + hi)
+    better = cost(t_best[None])[0] <= costs[k]
+    return jnp.where(better, alpha_of(t_best), alpha_of(t[k]))
+
+
+class Allocation(eqx.Module):
+    """Charges chosen for a demanded length acceleration, and what was achieved.
+
+    charges (3,) C; products (3,) C^2; fraction in [0, 1]: achieved = fraction x demanded
+    (1 when the demand is within the charge limits); saturated = fraction < 1.
+    """
+
+    charges: jax.Array
+    products: jax.Array
+    fraction: jax.Array
+
+    @property
+    def saturated(self):
+        return self.fraction < 1.0
+
+
+def allocate_charges(g_lengths, b, q_max):
+    """Realizable charges within |q_i| <= q_max_i that give g_l u = b, or the best achievable.
+
+    Among all products that give the demanded length accelerations b (the one-parameter family
+    of `product_family`), take the realizable member whose largest |q_i| / q_max_i is smallest
+    (`min_max_charge_member`). If even that member exceeds a limit, scale all charges by
+    1/sqrt(J): the products, hence the achieved accelerations, are then the demanded ones times
+    fraction = 1/J < 1, in the demanded direction, with the most-loaded craft at its limit.
+    """
+    q_max = jnp.broadcast_to(jnp.asarray(q_max, dtype=float), (3,))
+    u_p, n = product_family(g_lengths, b)
+    scale = jnp.linalg.norm(u_p) + jnp.finfo(float).tiny
+    alpha = min_max_charge_member(u_p, n, q_max, scale)
+    u = u_p + alpha * n
+    j = _normalised_charge_sq(u, q_max)
+    q = charges_from_products(u)
+    q = jnp.where(jnp.linalg.norm(b) > 0, q, 0.0)
+    fraction = jnp.where(j > 1.0, 1.0 / j, 1.0)
+    q = q * jnp.sqrt(fraction)
+    return Allocation(charges=q, products=products_from_charges(q), fraction=fraction)

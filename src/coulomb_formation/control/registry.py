@@ -19,10 +19,11 @@ compiles to one XLA program and batches with vmap.
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import pydantic
 
 from coulomb_formation.models.collinear import CollinearParams
@@ -34,13 +35,15 @@ class ControlContext(eqx.Module):
     params: the model parameters the controller believes; target: X_d = (theta, psi, l12, l23)
     (rad, rad, m, m); settings: the controller's numeric settings from the scenario (a dict of
     arrays); disturbance: the disturbance model d(t) -> (4,) accelerations (use it only if the law
-    is meant to know the disturbance).
+    is meant to know the disturbance); charge_limit_C: the largest |q_i| (C) each craft can hold
+    (3,), inf when unlimited.
     """
 
     params: CollinearParams
     target: jax.Array
     settings: dict
     disturbance: Callable = eqx.field(static=False)
+    charge_limit_C: jax.Array = eqx.field(default_factory=lambda: jnp.full(3, jnp.inf))
 
 
 Law = Callable[[Any, jax.Array, ControlContext], jax.Array]
@@ -52,6 +55,7 @@ class ControllerEntry:
     law: Law
     settings_model: type[pydantic.BaseModel]
     description: str
+    output: str = "products"
 
 
 class _NoSettings(pydantic.BaseModel):
@@ -65,8 +69,13 @@ def register_controller(
     name: str,
     settings_model: type[pydantic.BaseModel] | None = None,
     description: str = "",
+    output: Literal["products", "charges"] = "products",
 ) -> Callable[[Law], Law]:
-    """Decorator: register ``law`` under ``name`` with the pydantic model of its settings."""
+    """Decorator: register ``law`` under ``name`` with the pydantic model of its settings.
+
+    ``output`` says what the law returns: the charge products (Q12, Q13, Q23) in C^2, or the
+    craft charges (q1, q2, q3) in C (needed to fly it on the Cartesian truth model).
+    """
 
     def decorate(law: Law) -> Law:
         doc = description or (law.__doc__ or "").strip().splitlines()[0:1]
@@ -75,6 +84,7 @@ def register_controller(
             law=law,
             settings_model=settings_model or _NoSettings,
             description=doc if isinstance(doc, str) else (doc[0] if doc else ""),
+            output=output,
         )
         return law
 

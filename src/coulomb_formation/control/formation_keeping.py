@@ -1,0 +1,123 @@
+"""Controllers that fly: realizable, bounded charges (``smc-realizable``), and libration damping
+through the formation's size (``formation-keeping``). Design and stability argument:
+docs/formation-keeping.md.
+
+Both command the two length accelerations with a boundary-layer sliding surface per length,
+
+    s = c e + e_dot,   l''_cmd = -c e_dot - xi s / (|s| + delta)          (paper Eq. 17-19)
+
+and turn them into craft charges with `allocation.allocate_charges`: the realizable member of the
+product family that keeps the largest |q_i| / q_max smallest, scaled down (and flagged) when even
+that exceeds a sphere's potential limit.
+
+``formation-keeping`` tracks, instead of fixed lengths, lengths scaled by a function of the
+attitude state (the Coulomb analogue of tether reeling for libration control):
+
+    l_ref = l_d exp(phi / 2),  phi = kappa_psi psi + kappa_theta F(A) theta theta' / (W A^2)
+
+with A^2 = theta^2 + theta'^2 / (2 W)^2 the out-of-plane libration amplitude and
+F(A) = A^n / (A^n + A_off^n) (see `size_exponent`). Then
+eta = d ln L2/dt ~ phi', which enters psi'' = ... - eta (psi' + W) as an in-plane damping torque
+(-kappa_psi W psi') and theta'' = ... - eta theta' as a zero-mean parametric damping of the
+out-of-plane libration (theta theta' oscillates at twice the libration frequency).
+"""
+
+import jax
+import jax.numpy as jnp
+import pydantic
+
+from coulomb_formation.control.allocation import allocate_charges
+from coulomb_formation.control.registry import ControlContext, register_controller
+from coulomb_formation.models.collinear import control_matrix, drift
+
+
+class LengthLoopSettings(pydantic.BaseModel):
+    """Sliding-surface gains of the two length loops (l12, l23)."""
+
+    model_config = pydantic.ConfigDict(extra="forbid")
+
+    c: float = pydantic.Field(default=0.01, gt=0, description="surface slope, 1/s")
+    xi: float = pydantic.Field(default=0.001, gt=0, description="switching gain, m/s^2")
+    delta: float = pydantic.Field(default=0.005, gt=0, description="boundary layer, m/s")
+    disturbance_known: bool = pydantic.Field(
+        default=True, description="feed the disturbance model forward (d_hat = d)"
+    )
+
+
+class FormationKeepingSettings(LengthLoopSettings):
+    """Length loops sized for a 40 kV / 2 m sphere budget, plus the libration-damping gains."""
+
+    c: float = pydantic.Field(default=2e-3, gt=0, description="surface slope, 1/s")
+    xi: float = pydantic.Field(default=4e-6, gt=0, description="switching gain, m/s^2")
+    delta: float = pydantic.Field(default=3e-5, gt=0, description="boundary layer, m/s")
+    disturbance_known: bool = False
+    kappa_psi: float = pydantic.Field(default=1.5, ge=0, description="in-plane damping gain")
+    kappa_theta: float = pydantic.Field(
+        default=0.3, ge=0, description="largest out-of-plane size modulation, ln L2"
+    )
+    amplitude_off: float = pydantic.Field(
+        default=0.012, gt=0, description="libration amplitude below which the modulation fades, rad"
+    )
+    fade_exponent: float = pydantic.Field(
+        default=16.0, ge=2, description="n: modulation ~ (A / A_off)^n below A_off"
+    )
+
+
+def length_loop_charges(t, x, ctx: ControlContext, l_ref, l_ref_dot):
+    """Charges for the sliding-surface length loops tracking (l_ref, l_ref_dot)."""
+    st = ctx.settings
+    e = x[2:4] - l_ref
+    e_dot = x[6:8] - l_ref_dot
+    s = st["c"] * e + e_dot
+    a_cmd = -st["c"] * e_dot - st["xi"] * s / (jnp.abs(s) + st["delta"])
+    d_hat = jnp.where(st["disturbance_known"], ctx.disturbance(t)[2:], 0.0)
+    b = a_cmd - drift(x, ctx.params)[2:] - d_hat
+    g_lengths = control_matrix(x, ctx.params)[2:]
+    return allocate_charges(g_lengths, b, ctx.charge_limit_C).charges
+
+
+@register_controller(
+    "smc-realizable",
+    LengthLoopSettings,
+    "the paper's sliding surface on the lengths, realizable charges within the limits",
+    output="charges",
+)
+def smc_realizable(t, x, ctx: ControlContext):
+    """The paper's length sliding surfaces with realizable, bounded charge allocation."""
+    zero = jnp.zeros(2)
+    return length_loop_charges(t, x, ctx, ctx.target[2:], zero)
+
+
+def size_exponent(x, settings, mean_motion):
+    """phi(x) = kappa_psi psi + kappa_theta F(A) sigma, with L2_ref = L2_d e^phi.
+
+    sigma = theta theta' / (W A^2) in [-1, 1] oscillates as sin(4 W t + ...) for a libration of
+    amplitude A (A^2 = theta^2 + theta'^2 / (2 W)^2), and F(A) = A^n / (A^n + A_off^n) fades the
+    out-of-plane modulation below A_off (docs/formation-keeping.md).
+    """
+    theta, psi, theta_dot = x[0], x[1], x[4]
+    w = mean_motion
+    n = settings["fade_exponent"]
+    amp_sq = theta**2 + (theta_dot / (2 * w)) ** 2
+    fade_den = amp_sq ** (n / 2) + settings["amplitude_off"] ** n
+    oscillation = theta * theta_dot / w * amp_sq ** (n / 2 - 1) / fade_den  # F(A) sigma
+    return settings["kappa_psi"] * psi + settings["kappa_theta"] * oscillation
+
+
+@register_controller(
+    "formation-keeping",
+    FormationKeepingSettings,
+    "length loops plus libration damping through the formation's size",
+    output="charges",
+)
+def formation_keeping(t, x, ctx: ControlContext):
+    """Track l_d exp(phi(x)/2): lengths to target and theta, psi damped to zero."""
+    w = ctx.params.mean_motion
+    passive_rate = jnp.concatenate([x[4:], drift(x, ctx.params)])  # angles get no direct input
+
+    def phi(state):
+        return size_exponent(state, ctx.settings, w)
+
+    phi_value, phi_rate = jax.jvp(phi, (x,), (passive_rate,))
+    l_ref = ctx.target[2:] * jnp.exp(phi_value / 2)
+    return length_loop_charges(t, x, ctx, l_ref, l_ref * phi_rate / 2)

@@ -1,0 +1,107 @@
+"""Charge allocation: exact length accelerations, realizable, within limits, min-max optimal.
+
+The optimality reference is an independent brute-force scan of the product family in NumPy.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+
+from coulomb_formation.constants import COULOMB_CONSTANT_CODATA, EPSILON_0, GEO_MEAN_MOTION
+from coulomb_formation.control.allocation import allocate_charges, sphere_charge_limit
+from coulomb_formation.models import collinear
+
+PARAMS = collinear.CollinearParams(GEO_MEAN_MOTION, 100.0, COULOMB_CONSTANT_CODATA, jnp.inf)
+Q_MAX = 4 * np.pi * EPSILON_0 * 2.0 * 40e3  # 2 m sphere at 40 kV
+
+
+def g_lengths(l12, l23):
+    """Length rows of g (physics.md), written out independently of the implementation."""
+    k = COULOMB_CONSTANT_CODATA / 100.0
+    l13 = l12 + l23
+    return k * np.array(
+        [[2 / l12**2, 1 / l13**2, -1 / l23**2], [-1 / l12**2, 1 / l13**2, 2 / l23**2]]
+    )
+
+
+def brute_force_min_max(g, b, n_grid=200_001):
+    """Smallest max|q_i| over realizable products with g u = b: dense scan of the family, then
+    SciPy's bounded Brent search between the scan's neighbours of its best point."""
+    u_p = np.linalg.lstsq(g, b, rcond=None)[0]
+    n = np.cross(g[0], g[1])
+    n /= np.linalg.norm(n)
+    s = np.linalg.norm(u_p)
+
+    def cost(alpha):
+        u = u_p[None, :] + np.atleast_1d(alpha)[:, None] * n[None, :]
+        ok = u[:, 0] * u[:, 1] * u[:, 2] >= 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q_sq = np.stack(
+                [u[:, 0] * u[:, 1] / u[:, 2], u[:, 0] * u[:, 2] / u[:, 1],
+                 u[:, 1] * u[:, 2] / u[:, 0]]
+            )  # fmt: skip
+        return np.where(ok, np.abs(q_sq).max(0), np.inf)
+
+    alpha = s * np.tan(np.pi * (np.linspace(0, 1, n_grid)[1:-1] - 0.5))
+    c = cost(alpha)
+    k = int(np.argmin(c))
+    res = minimize_scalar(
+        lambda a: float(cost(a)[0]), bounds=(alpha[k - 1], alpha[k + 1]), method="bounded",
+        options={"xatol": 1e-16 * s},
+    )  # fmt: skip
+    return np.sqrt(min(res.fun, c[k]))
+
+
+@pytest.fixture(scope="module")
+def allocate():
+    return jax.jit(allocate_charges)
+
+
+def test_static_equilibrium_charges(allocate):
+    """Holding the radial 40 m / 30 m line: l'' = 0 needs g u = -3 W^2 l (theta = psi = 0)."""
+    b = -3 * GEO_MEAN_MOTION**2 * np.array([40.0, 30.0])
+    g = g_lengths(40.0, 30.0)
+    a = allocate(jnp.asarray(g), jnp.asarray(b), Q_MAX)
+    q = np.asarray(a.charges)
+    u = np.array([q[0] * q[1], q[0] * q[2], q[1] * q[2]])
+    np.testing.assert_allclose(g @ u, b, rtol=1e-9)
+    assert float(a.fraction) == 1.0
+    best = brute_force_min_max(g, b)
+    assert np.abs(q).max() == pytest.approx(best, rel=1e-6)
+    assert np.abs(q).max() <= best * (1 + 1e-9)  # never worse than the scan
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_demands_realized_exactly_or_scaled(allocate, seed):
+    rng = np.random.default_rng(seed)
+    l12, l23 = rng.uniform(10, 80, 2)
+    b = rng.normal(size=2) * 10 ** rng.uniform(-7.5, -4.5)
+    g = g_lengths(l12, l23)
+    a = allocate(jnp.asarray(g), jnp.asarray(b), Q_MAX)
+    q = np.asarray(a.charges)
+    u = np.array([q[0] * q[1], q[0] * q[2], q[1] * q[2]])
+    frac = float(a.fraction)
+    assert 0 < frac <= 1
+    np.testing.assert_allclose(g @ u, frac * b, rtol=1e-8)
+    assert np.abs(q).max() <= Q_MAX * (1 + 1e-9)
+    best = brute_force_min_max(g, b)
+    if best <= Q_MAX:
+        assert frac == 1.0
+        assert np.abs(q).max() == pytest.approx(best, rel=1e-6)
+    else:  # out of reach: the most-loaded craft sits at its limit, demand scaled by (q_max/best)^2
+        assert not frac == 1.0
+        assert np.abs(q).max() == pytest.approx(Q_MAX, rel=1e-9)
+        assert frac == pytest.approx((Q_MAX / best) ** 2, rel=1e-6)
+
+
+def test_no_demand_no_charge(allocate):
+    a = allocate(jnp.asarray(g_lengths(40.0, 30.0)), jnp.zeros(2), Q_MAX)
+    np.testing.assert_array_equal(np.asarray(a.charges), 0.0)
+
+
+def test_sphere_charge_limit():
+    assert float(sphere_charge_limit(2.0, 40e3)) == pytest.approx(Q_MAX, rel=1e-12)
+    shielded = float(sphere_charge_limit(2.0, 40e3, 200.0))
+    assert shielded == pytest.approx(Q_MAX * (1 + 2.0 / 200.0), rel=1e-12)

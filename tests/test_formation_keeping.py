@@ -1,0 +1,97 @@
+"""The flying controllers: ``smc-realizable`` and ``formation-keeping`` on the reduced model.
+
+The ``keeping`` scenario's targets (issue: last 6 h |psi| <= 0.01, |theta| <= 0.02 rad,
+|l - l_d| <= 0.5 m; charges realizable and within the 40 kV limit at every sample).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from coulomb_formation.constants import EPSILON_0
+from coulomb_formation.scenario import load_scenario, read_scenario_data, validate_scenario
+from coulomb_formation.simulate import closed_loop, simulate
+
+Q_MAX = 4 * np.pi * EPSILON_0 * 2.0 * 40e3
+
+
+@pytest.fixture(scope="module")
+def keeping_run():
+    return simulate(load_scenario("keeping"))
+
+
+def _last_hours(ds, hours):
+    return ds.where(ds.time >= float(ds.time[-1]) - hours * 3600.0, drop=True)
+
+
+def test_keeping_meets_targets(keeping_run):
+    ds = keeping_run
+    assert float(ds.time[-1]) == 96 * 3600.0
+    last = _last_hours(ds, 6)
+    assert float(np.abs(last.psi).max()) <= 0.01
+    assert float(np.abs(last.theta).max()) <= 0.02
+    assert float(np.abs(last.l12 - 40).max()) <= 0.5
+    assert float(np.abs(last.l23 - 30).max()) <= 0.5
+    q = np.stack([ds.q1, ds.q2, ds.q3])
+    assert np.isfinite(q).all()
+    assert bool(ds.realizable.all())
+    assert np.abs(q).max() <= Q_MAX * (1 + 1e-9)
+    # the products in the file are those of the applied charges
+    np.testing.assert_allclose(ds.Q12, ds.q1 * ds.q2, rtol=1e-12)
+    np.testing.assert_allclose(ds.Q23, ds.q2 * ds.q3, rtol=1e-12)
+
+
+def test_keeping_damps_both_angles(keeping_run):
+    """Libration amplitude at the start vs. the last 6 h: both angles really go down."""
+    ds = keeping_run
+    first = ds.where(ds.time <= 12 * 3600.0, drop=True)
+    last = _last_hours(ds, 6)
+    for name in ("theta", "psi"):
+        assert float(np.abs(last[name]).max()) < 0.15 * float(np.abs(first[name]).max()), name
+
+
+def test_paper_smc_leaves_angles_librating():
+    """The paper's law cannot move theta: after 24 h theta still librates at ~0.1 rad."""
+    ds = simulate(load_scenario("paper"))
+    assert float(np.abs(ds.theta.where(ds.time >= 18 * 3600.0)).max()) > 0.09
+
+
+def test_in_plane_mode_is_damped_by_size_control():
+    """Linearised closed loop at the target: the in-plane libration pair gets damping
+    ~ kappa_psi W / 2 (psi'' = -3 W^2 psi - kappa_psi W psi'), while the out-of-plane pair stays
+    at +-2i W to first order (its damping is of second order, docs/formation-keeping.md)."""
+    data = read_scenario_data("keeping")
+    data["disturbance"] = {"kind": "none"}
+    sc = validate_scenario(data)
+    loop = closed_loop(sc)
+    x_eq = jnp.array([0.0, 0.0, 40.0, 30.0, 0.0, 0.0, 0.0, 0.0])
+    jac = np.asarray(jax.jacfwd(lambda x: loop(0.0, x))(x_eq))
+    w = sc.orbit.mean_motion
+    eig = np.linalg.eigvals(jac) / w
+    # in-plane pair: eigenvalues of [[0, 1], [-3, -kappa_psi]] in units of W
+    kappa = loop.context.settings["kappa_psi"]
+    expected = np.roots([1.0, float(kappa), 3.0])
+    for lam in expected:
+        assert np.min(np.abs(eig - lam)) < 0.05, (lam, eig)
+    out_of_plane = eig[np.argsort(np.abs(eig - 2j))[:1]]
+    assert abs(out_of_plane[0] - 2j) < 1e-3
+    assert np.all(eig.real < 1e-9)  # nothing unstable
+
+
+def test_smc_realizable_is_realizable_and_bounded():
+    overrides = [
+        "controller.name=smc-realizable",
+        "duration_h=12",
+        "controller.disturbance_known=false",
+        "controller.c=2e-3",
+        "controller.xi=4e-6",
+        "controller.delta=3e-5",
+    ]
+    ds = simulate(load_scenario("keeping", overrides))
+    q = np.stack([ds.q1, ds.q2, ds.q3])
+    assert bool(ds.realizable.all()) and np.isfinite(q).all()
+    assert np.abs(q).max() <= Q_MAX * (1 + 1e-9)
+    last = _last_hours(ds, 2)
+    assert float(np.abs(last.l12 - 40).max()) < 0.1
+    assert float(np.abs(last.l23 - 30).max()) < 0.1
