@@ -94,6 +94,9 @@ class Controller(BaseModel):
 
     model_config = ConfigDict(extra="allow")
     name: str = "paper-smc"
+    sample_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
+        0.0, description="zero-order-hold sampling period of the controller, s; 0 = continuous"
+    )
 
     def settings(self) -> dict[str, Any]:
         return dict(self.model_extra or {})
@@ -149,6 +152,17 @@ class Scenario(_Section):
             entry.settings_model.model_validate(self.controller.settings())
         except pydantic.ValidationError as exc:
             raise ValueError(_format_errors(exc, prefix="controller")) from None
+        sample = self.controller.sample_s
+        if sample > 0:
+            for key, value in (
+                ("output_dt_s", self.output_dt_s),
+                ("duration_h", self.duration_h * 3600.0),
+            ):
+                if abs(value / sample - round(value / sample)) > 1e-9 * value / sample:
+                    raise ValueError(
+                        f"controller.sample_s: {key} ({value:g} s) must be a whole number of "
+                        f"sampling periods ({sample:g} s)"
+                    )
         return self
 
     def controller_settings(self) -> BaseModel:
@@ -163,6 +177,7 @@ class Scenario(_Section):
         data = self.model_dump(mode="python")
         data["controller"] = {
             "name": self.controller.name,
+            "sample_s": self.controller.sample_s,
             **self.controller_settings().model_dump(mode="python"),
         }
         return tomli_w.dumps(data)

@@ -64,8 +64,14 @@ class ClosedLoop(eqx.Module):
         out = self.law(t, x, self.context)
         return out if self.law_output == "charges" else charges_from_products(out)
 
+    def command(self, t, x):
+        """What the vector field needs from the controller: the products (C^2)."""
+        return self.control(t, x)
+
     def __call__(self, t, x, args=None):
-        return collinear.state_derivative(x, self.control(t, x), self.params, self.disturbance(t))
+        """dx/dt; ``args``, when given, is a held command (zero-order hold, `solve_sampled`)."""
+        u = self.command(t, x) if args is None else args
+        return collinear.state_derivative(x, u, self.params, self.disturbance(t))
 
 
 def model_params(scenario: Scenario) -> collinear.CollinearParams:
@@ -155,6 +161,56 @@ def solve(loop: ClosedLoop, x0, ts, method: str, rtol, atol, max_steps: int):
 
 
 @eqx.filter_jit
+def solve_sampled(loop, x0, t0, sample_s, n_samples: int, method: str, rtol, atol, max_steps: int):
+    """Integrate with the controller sampled every ``sample_s`` and held (zero-order hold).
+
+    At t_k = t0 + k T the command u_k = loop.command(t_k, x_k) is computed and held constant
+    over [t_k, t_k+1]; returns the states at t_0 ... t_n (n = n_samples), the worst diffrax
+    result code and the total number of steps.
+    """
+    solver = SOLVERS[method]()
+    controller = diffrax.PIDController(rtol=rtol, atol=atol)
+
+    def segment(carry, k):
+        x, worst, steps = carry
+        t_k = t0 + k * sample_s
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(loop),
+            solver,
+            t0=t_k,
+            t1=t_k + sample_s,
+            dt0=None,
+            y0=x,
+            args=loop.command(t_k, x),
+            saveat=diffrax.SaveAt(t1=True),
+            stepsize_controller=controller,
+            max_steps=max_steps,
+            throw=False,
+        )
+        x_next = sol.ys[-1]
+        worst = jnp.maximum(worst, sol.result._value)
+        return (x_next, worst, steps + sol.stats["num_steps"]), x_next
+
+    init = (x0, jnp.asarray(0, dtype=jnp.int32), jnp.asarray(0))
+    (_, worst, steps), xs = jax.lax.scan(segment, init, jnp.arange(n_samples))
+    return jnp.concatenate([x0[None], xs]), worst, steps
+
+
+def integrate(loop, x0, ts, scenario: Scenario):
+    """States at ts by the scenario's solver, continuous or sampled (controller.sample_s)."""
+    cfg = scenario.solver
+    sample_s = scenario.controller.sample_s
+    if not sample_s:
+        return solve(loop, x0, ts, cfg.method, cfg.rtol, cfg.atol, cfg.max_steps)
+    n = int(round(float(ts[-1] - ts[0]) / sample_s))
+    ys, result, steps = solve_sampled(
+        loop, x0, ts[0], sample_s, n, cfg.method, cfg.rtol, cfg.atol, cfg.max_steps
+    )
+    index = np.rint((np.asarray(ts) - float(ts[0])) / sample_s).astype(int)
+    return ys[index], result, steps
+
+
+@eqx.filter_jit
 def outputs(loop: ClosedLoop, ts, ys):
     """Commanded products, forces, realizability and charges at the saved samples."""
     u = jax.vmap(loop.control)(ts, ys)
@@ -167,9 +223,8 @@ def simulate(scenario: Scenario, law=None) -> xr.Dataset:
     loop = closed_loop(scenario, law)
     ts = jnp.asarray(output_times(scenario.duration_h * 3600.0, scenario.output_dt_s))
     x0 = jnp.asarray(scenario.initial.as_list())
-    cfg = scenario.solver
     start = time.perf_counter()
-    ys, result, steps = solve(loop, x0, ts, cfg.method, cfg.rtol, cfg.atol, cfg.max_steps)
+    ys, result, steps = integrate(loop, x0, ts, scenario)
     u, forces, ok, q = outputs(loop, ts, ys)
     ys = np.asarray(ys)
     wall = time.perf_counter() - start
