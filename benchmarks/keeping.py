@@ -1,0 +1,73 @@
+"""The `keeping` scenario against its targets, on the chosen model variants.
+
+    python benchmarks/keeping.py [--set KEY=VALUE ...]
+
+Prints, for each variant, the last-6-h maxima of |theta|, |psi|, |l12 - 40|, |l23 - 30|, the peak
+sphere potential (2 m spheres), whether every sample is realizable and within the 40 kV limit,
+the time after which |theta| < 0.02, |psi| < 0.01 and both length errors < 0.5 m hold to the end,
+and the wall time (compilation included).
+"""
+
+import sys
+import time
+
+import numpy as np
+
+from coulomb_formation.constants import EPSILON_0
+from coulomb_formation.scenario import load_scenario
+from coulomb_formation.simulate import simulate
+
+VARIANTS = {
+    "reduced": [],
+    "reduced, lambda = 200 m": ["physics.debye_length_m=200"],
+    "truth (cartesian)": ["formation.model=cartesian"],
+}
+
+
+def settle_time_h(ds):
+    ok = (
+        (np.abs(ds.theta) <= 0.02)
+        & (np.abs(ds.psi) <= 0.01)
+        & (np.abs(ds.l12 - 40) <= 0.5)
+        & (np.abs(ds.l23 - 30) <= 0.5)
+    ).values
+    bad = np.nonzero(~ok)[0]
+    return (
+        float(ds.time[bad[-1] + 1]) / 3600
+        if len(bad) and bad[-1] + 1 < len(ok)
+        else (0.0 if not len(bad) else float("nan"))
+    )
+
+
+def main(extra):
+    print(
+        f"{'variant':26s} {'|th|':>8s} {'|psi|':>8s} {'|dl12|':>8s} {'|dl23|':>8s} "
+        f"{'peak kV':>8s} {'ok':>4s} {'settled h':>9s} {'wall s':>7s}"
+    )
+    for name, overrides in VARIANTS.items():
+        t0 = time.perf_counter()
+        try:
+            sc = load_scenario("keeping", overrides + extra)
+            ds = simulate(sc)
+        except Exception as exc:  # report and go on: a variant may not be available
+            print(f"{name:26s} failed: {exc}")
+            continue
+        wall = time.perf_counter() - t0
+        last = ds.where(ds.time >= float(ds.time[-1]) - 6 * 3600, drop=True)
+        q = np.stack([ds.q1, ds.q2, ds.q3])
+        r = sc.formation.radius_m
+        lam = sc.physics.debye_length_m
+        peak_v = np.nanmax(np.abs(q)) / (4 * np.pi * EPSILON_0 * r * (1 + r / lam))
+        ok = bool(ds.realizable.all()) and peak_v <= sc.formation.max_potential_V * (1 + 1e-9)
+        print(
+            f"{name:26s} {float(abs(last.theta).max()):8.1e} {float(abs(last.psi).max()):8.1e} "
+            f"{float(abs(last.l12 - 40).max()):8.2f} {float(abs(last.l23 - 30).max()):8.2f} "
+            f"{peak_v / 1e3:8.2f} {'yes' if ok else 'NO':>4s} {settle_time_h(ds):9.1f} "
+            f"{wall:7.1f}"
+        )
+
+
+if __name__ == "__main__":
+    args = sys.argv[1:]
+    extra = [args[i + 1] for i, a in enumerate(args) if a == "--set"]
+    main(extra)
