@@ -91,6 +91,48 @@ def _fmt(x) -> str:
     return "n/a" if x is None else f"{x:.6g}"
 
 
+@app.command()
+def reproduce(
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("runs/reproduce"),
+    duration_h: Annotated[
+        float | None,
+        typer.Option(help="shorten every run to this many hours (quick looks; the report says so)"),
+    ] = None,
+) -> None:
+    """Run the paper's scenarios and the project's controllers; write report.md and report.html."""
+    from coulomb_formation.report import RunOutcome, RunSpec, build_report
+
+    if duration_h is not None and not duration_h > 0:
+        raise UserError("--duration-h must be positive")
+    start = time.perf_counter()
+    with console.status("starting...") as status:
+
+        def progress(i: int, n: int, spec: RunSpec, outcome: RunOutcome | None) -> None:
+            if outcome is None:
+                status.update(f"[{i + 1}/{n}] running [bold]{spec.label}[/bold]...")
+                return
+            if outcome.ds is None:
+                console.print(f"[{i + 1}/{n}] [yellow]{spec.label}[/yellow]: {outcome.error}")
+                return
+            m = outcome.metrics
+            w = m["window_max_abs"]
+            peak_v = m["peak_abs_V"]
+            console.print(
+                f"[{i + 1}/{n}] [green]{spec.label}[/green] {outcome.wall_s:.1f} s: "
+                f"last {m['window_h']:g} h max |theta| {w['theta']:.3g}, |psi| {w['psi']:.3g} rad, "
+                f"|dl12| {w['l12']:.3g}, |dl23| {w['l23']:.3g} m; realizable "
+                f"{100 * m['realizable_fraction']:.1f}%; peak |V| "
+                f"{'n/a' if peak_v is None else f'{peak_v / 1e3:.3g} kV'}",
+                highlight=False,
+            )
+
+        rep = build_report(out, duration_h=duration_h, progress=progress)
+    console.print(
+        f"report in [bold]{rep.markdown}[/bold] and [bold]{rep.html}[/bold] "
+        f"({time.perf_counter() - start:.0f} s)"
+    )
+
+
 @app.command("list")
 def list_() -> None:
     """List the built-in scenarios."""
