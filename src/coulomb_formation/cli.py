@@ -133,6 +133,91 @@ def reproduce(
     )
 
 
+@app.command()
+def montecarlo(
+    scenario: Annotated[str, typer.Argument(help="built-in scenario name or TOML file")],
+    runs: Annotated[int, typer.Option("--runs", help="number of runs N", min=1)],
+    seed: Annotated[int, typer.Option(help="random seed of the dispersions")] = 0,
+    out: Annotated[Path | None, typer.Option(help="zarr store (default runs/NAME-mc.zarr)")] = None,
+    batch_size: Annotated[
+        int | None, typer.Option(help="runs per compiled batch (default: campaign.batch_size)")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="dask.distributed scheduler address, e.g. tcp://host:8786")
+    ] = None,
+    resume: Annotated[bool, typer.Option(help="continue an interrupted campaign in --out")] = False,
+    set_: SetOption = None,
+) -> None:
+    """Run a Monte Carlo campaign of the scenario's [dispersions] into a zarr store."""
+    from coulomb_formation.campaign import CampaignError, run_campaign
+    from coulomb_formation.scenario import load_scenario
+
+    sc = load_scenario(scenario, set_ or [])
+    if not sc.dispersions:
+        raise UserError(f"scenario {sc.name!r} has no [dispersions] table")
+    store = out if out is not None else Path("runs") / f"{sc.name}-mc.zarr"
+    start = time.perf_counter()
+    try:
+        with _campaign_progress(runs) as on_batch:
+            run_campaign(
+                sc,
+                runs,
+                store,
+                seed=seed,
+                batch_size=batch_size,
+                resume=resume,
+                scheduler=scheduler,
+                on_batch=on_batch,
+            )
+    except CampaignError as exc:
+        raise UserError(str(exc)) from None
+    from coulomb_formation.campaign import open_campaign
+
+    status = open_campaign(store)["status"].values
+    failed = int((status == "failed").sum())
+    wall = time.perf_counter() - start
+    typer.echo(f"{runs} runs ({failed} failed) in {store} ({wall:.1f} s, {runs / wall:.1f} runs/s)")
+
+
+def _campaign_progress(total: int):
+    """A rich progress bar (runs, runs/s, ETA) on a terminal; nothing otherwise."""
+    import contextlib
+
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    @contextlib.contextmanager
+    def bar():
+        if not console.is_terminal:
+            yield None
+            return
+        columns = (
+            TextColumn("runs"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]}"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+        )
+        with Progress(*columns, console=console) as progress:
+            task = progress.add_task("runs", total=total, rate="")
+
+            def update(p):
+                rate = f"{p.runs_done / p.elapsed_s:.1f} runs/s" if p.elapsed_s > 0 else ""
+                progress.update(task, completed=p.runs_done, rate=rate)
+
+            yield update
+
+    return bar()
+
+
 @app.command("list")
 def list_() -> None:
     """List the built-in scenarios."""

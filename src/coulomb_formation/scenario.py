@@ -126,6 +126,67 @@ class Solver(_Section):
     max_steps: Annotated[int, Field(gt=0)] = 200_000
 
 
+class UniformDispersion(_Section):
+    """Uniform on [low, high)."""
+
+    dist: Literal["uniform"]
+    low: Finite
+    high: Finite
+
+    @pydantic.model_validator(mode="after")
+    def _ordered(self) -> UniformDispersion:
+        if not self.high > self.low:
+            raise ValueError("high must be greater than low")
+        return self
+
+
+class NormalDispersion(_Section):
+    """Normal (Gaussian) with mean and standard deviation std >= 0."""
+
+    dist: Literal["normal"]
+    mean: Finite
+    std: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+Dispersion = Annotated[UniformDispersion | NormalDispersion, Field(discriminator="dist")]
+
+#: Keys that select code rather than numbers: dispersing them would change the compiled program.
+_STRUCTURAL_KEYS = (
+    "name",
+    "description",
+    "duration_h",
+    "output_dt_s",
+    "solver",
+    "campaign",
+    "dispersions",
+    "formation.model",
+    "controller.name",
+    "disturbance.kind",
+)
+
+
+class Campaign(_Section):
+    """Monte Carlo settings (campaign.py). Defaults chosen by benchmarks/montecarlo.py.
+
+    ``integrator = "fixed"``: explicit Runge-Kutta ``method`` on a fixed time grid shared by all
+    runs of a batch (no lockstep waste under vmap): steps of ``start_dt_s`` for the first
+    ``start_s`` (the initial transient of the boundary layer), then ``dt_s`` (None: 90 % of the
+    method's explicit stability limit for the nominal closed loop). ``"adaptive"``: the
+    scenario's ``[solver]`` (diffrax PID step control), vmapped.
+    Success (campaign-report): at the end |l12 - l12_d|, |l23 - l23_d| <= length_tol_m and
+    |theta - theta_d|, |psi - psi_d| <= angle_tol_rad.
+    """
+
+    integrator: Literal["fixed", "adaptive"] = "fixed"
+    method: Literal["bosh3", "tsit5", "dopri5", "ralston", "heun"] = "bosh3"
+    dt_s: PositiveFinite | None = None
+    start_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1200.0
+    start_dt_s: PositiveFinite = 1.0
+    batch_size: Annotated[int, Field(gt=0)] = 500
+    length_tol_m: PositiveFinite = 0.01
+    angle_tol_rad: PositiveFinite = 0.01
+
+
 class Scenario(_Section):
     name: str
     description: str = ""
@@ -139,6 +200,10 @@ class Scenario(_Section):
     controller: Controller = Controller()
     disturbance: DisturbanceSpec = NoDisturbanceSpec()
     solver: Solver = Solver()
+    campaign: Campaign = Campaign()
+    dispersions: dict[str, Dispersion] = Field(
+        default_factory=dict, description="Monte Carlo dispersions by dotted key (campaign.py)"
+    )
 
     @pydantic.model_validator(mode="after")
     def _controller_settings(self) -> Scenario:
@@ -165,6 +230,33 @@ class Scenario(_Section):
                     )
         return self
 
+    @pydantic.model_validator(mode="after")
+    def _dispersed_keys(self) -> Scenario:
+        errors = []
+        for key in self.dispersions:
+            msg = self._dispersion_key_error(key)
+            if msg:
+                errors.append(f"dispersions.{key}: {msg}")
+        if errors:
+            raise ValueError("; ".join(errors))
+        return self
+
+    def _dispersion_key_error(self, key: str) -> str | None:
+        if any(key == k or key.startswith(k + ".") for k in _STRUCTURAL_KEYS):
+            return "cannot be dispersed (it selects code, not a number)"
+        node: Any = self.model_dump(mode="python")
+        try:
+            node["controller"].update(self.controller_settings().model_dump(mode="python"))
+        except (KeyError, pydantic.ValidationError):
+            pass  # reported by _controller_settings
+        for part in key.split("."):
+            if not isinstance(node, dict) or part not in node:
+                return "no such key in the scenario"
+            node = node[part]
+        if isinstance(node, bool) or not isinstance(node, int | float):
+            return f"not a number (a {type(node).__name__}): only numeric keys can be dispersed"
+        return None
+
     def controller_settings(self) -> BaseModel:
         """The controller's settings, validated by its registered model (defaults filled in)."""
         from coulomb_formation.control import get_controller
@@ -175,6 +267,10 @@ class Scenario(_Section):
     def to_toml(self) -> str:
         """The complete scenario as TOML (defaults included), valid as a scenario file."""
         data = self.model_dump(mode="python")
+        if not data["dispersions"]:
+            del data["dispersions"]
+        if data["campaign"]["dt_s"] is None:
+            del data["campaign"]["dt_s"]
         data["controller"] = {
             "name": self.controller.name,
             "sample_s": self.controller.sample_s,
@@ -246,6 +342,19 @@ def read_scenario_data(source: str | Path) -> dict[str, Any]:
 # --- overrides ---------------------------------------------------------------------------------
 
 
+def split_key(key: str) -> list[str]:
+    """The parts of a dotted key, TOML-style: ``dispersions."initial.l12"`` has two parts."""
+    try:
+        node: Any = tomllib.loads(f"{key} = 0")
+    except tomllib.TOMLDecodeError:
+        return key.split(".")
+    parts = []
+    while isinstance(node, dict) and len(node) == 1:
+        part, node = next(iter(node.items()))
+        parts.append(part)
+    return parts
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """``KEY=VALUE`` with KEY a dotted path and VALUE a TOML value (bare words are strings)."""
     key, sep, raw = text.partition("=")
@@ -268,7 +377,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     for text in overrides:
         key, value = parse_override(text)
         node = out
-        parts = key.split(".")
+        parts = split_key(key)
         for i, part in enumerate(parts[:-1]):
             child = node.setdefault(part, {})
             if not isinstance(child, dict):

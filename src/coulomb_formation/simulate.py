@@ -262,30 +262,34 @@ _LONG = {
 
 
 def to_dataset(scenario, ts, ys, u, forces, realizable, q) -> xr.Dataset:
-    """Results with units in attributes and the complete scenario TOML as an attribute."""
+    """Results with units in attributes and the complete scenario TOML as an attribute.
+
+    Arrays have a leading time axis (one run) or (run, time) axes (a batch of runs, campaign.py).
+    """
     data = {}
+    dims: tuple[str, ...] = ("time",) if np.ndim(realizable) == 1 else ("run", "time")
     for i, name in enumerate(collinear.STATE_NAMES):
         attrs = {"units": _UNITS[name]}
         if name in _LONG:
             attrs["long_name"] = _LONG[name]
-        data[name] = ("time", ys[:, i], attrs)
+        data[name] = (dims, ys[..., i], attrs)
     for i, name in enumerate(collinear.CONTROL_NAMES):
-        data[name] = ("time", u[:, i], {"units": "C^2", "long_name": f"charge product {name}"})
+        data[name] = (dims, u[..., i], {"units": "C^2", "long_name": f"charge product {name}"})
     for i, pair in enumerate(("12", "13", "23")):
         data[f"F{pair}"] = (
-            "time",
-            forces[:, i],
+            dims,
+            forces[..., i],
             {"units": "N", "long_name": f"Coulomb force {pair}, positive = repulsive"},
         )
     data["realizable"] = (
-        "time",
+        dims,
         realizable,
         {"long_name": "products realizable by real charges (Q12 Q13 Q23 >= 0)"},
     )
     for i in range(3):
         data[f"q{i + 1}"] = (
-            "time",
-            q[:, i],
+            dims,
+            q[..., i],
             {"units": "C", "long_name": f"charge of craft {i + 1}, NaN if not realizable"},
         )
     ds = xr.Dataset(data, coords={"time": ("time", ts, {"units": "s"})})

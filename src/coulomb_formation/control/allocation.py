@@ -162,3 +162,19 @@ def allocate_charges(g_lengths, b, q_max):
     fraction = jnp.where(j > 1.0, 1.0 / j, 1.0)
     q = q * jnp.sqrt(fraction)
     return Allocation(charges=q, products=products_from_charges(q), fraction=fraction)
+
+
+def min_norm_products(g, v):
+    """pinv(g) @ v for a control matrix g (4, 3) whose two angle rows are zero (collinear model).
+
+    With B = g[2:] (2 x 3, rank 2) the Moore-Penrose pseudo-inverse is g^+ = [0 | B^T (B B^T)^-1]
+    (physics.md #8), so u = B^T (B B^T)^-1 v[2:]: the minimum-norm products that give the length
+    accelerations v[2:]. The 2 x 2 inverse is written out: unlike jnp.linalg.pinv (an SVD) it
+    costs a few flops and vectorizes under vmap (benchmarks/montecarlo.py: 7-9x faster batches).
+    """
+    b = g[2:]
+    m = b @ b.T
+    det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+    y0 = (m[1, 1] * v[2] - m[0, 1] * v[3]) / det
+    y1 = (m[0, 0] * v[3] - m[1, 0] * v[2]) / det
+    return b[0] * y0 + b[1] * y1

@@ -13,6 +13,7 @@ minimum-norm products and acts on the two length rows only, so theta and psi get
 import jax.numpy as jnp
 import pydantic
 
+from coulomb_formation.control.allocation import min_norm_products
 from coulomb_formation.control.registry import ControlContext, register_controller
 from coulomb_formation.models.collinear import control_matrix, drift
 
@@ -57,4 +58,4 @@ def paper_smc(t, x, ctx: ControlContext):
     s = sliding_surface(x, ctx.target, c)
     d_hat = jnp.where(ctx.settings["disturbance_known"], ctx.disturbance(t), 0.0)
     desired = -c * x[4:] - xi * s / (jnp.abs(s) + delta) - drift(x, ctx.params) - d_hat
-    return jnp.linalg.pinv(control_matrix(x, ctx.params)) @ desired
+    return min_norm_products(control_matrix(x, ctx.params), desired)

@@ -1,0 +1,637 @@
+"""Monte Carlo campaigns: dispersions, batched solves, a resumable zarr store, dask.
+
+A campaign runs ``N`` dispersed copies of a scenario. Each ``[dispersions]`` entry of the scenario
+names a numeric key by its dotted path and a distribution::
+
+    [dispersions]
+    "initial.l12"   = { dist = "uniform", low = 40.5, high = 41.5 }
+    "initial.theta" = { dist = "normal", mean = 0.1, std = 0.01 }
+
+Sampling is a pure function of (seed, run index, key): the value of key ``k`` for run ``i`` is
+drawn from ``fold_in(fold_in(PRNGKey(seed), crc32(k)), i)``, so it does not depend on the batch
+size, the number of workers, an interruption, or which other keys are dispersed.
+
+Runs are solved in batches of fixed size ``B`` (the last one padded): the dispersed values replace
+leaves of the `ClosedLoop` pytree and of x0, and one ``jax.jit(jax.vmap(...))`` compiled once per
+campaign solves the batch. Keys whose value changes the program (solver, controller.name, ...)
+cannot be dispersed. Two integrators (scenario ``[campaign]``):
+
+* ``fixed`` (default): an explicit Runge-Kutta method of diffrax stepped on one time grid shared
+  by all runs: ``start_dt_s`` steps for the first ``start_s`` seconds (the boundary-layer
+  transient), then ``dt_s`` (default: 90 % of the method's real-axis stability limit divided by the
+  largest closed-loop Jacobian eigenvalue magnitude at the nominal and extreme dispersed
+  scenarios). Every lane does the same work, so vmap wastes nothing.
+* ``adaptive``: the scenario's ``[solver]`` (diffrax PID step control, `simulate.solve`) under
+  vmap; lanes step in lockstep until the slowest finishes.
+
+benchmarks/montecarlo.py measures both (README, "Monte Carlo").
+
+The store (zarr v3, written with xarray) has dimensions ``run`` and ``time``, the variables of a
+single run's result.nc with a leading ``run`` axis, one ``(run,)`` variable per dispersed key
+named by its dotted path, ``status`` ("ok", "failed", "pending"), ``failure_reason`` and
+``solver_steps``. It is written batch by batch (region writes); ``batch_done[b] = 1`` is written
+after batch ``b``'s data, so an interrupted campaign resumes (`run_campaign(..., resume=True)`)
+with no duplicate or missing runs: batches whose flag is unset are recomputed, and recomputing a
+batch gives the same values.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+import tomllib
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import xarray as xr
+
+from coulomb_formation import __version__
+from coulomb_formation.scenario import (
+    NormalDispersion,
+    Scenario,
+    ScenarioError,
+    UniformDispersion,
+    split_key,
+    validate_scenario,
+)
+from coulomb_formation.simulate import closed_loop, output_times, outputs, solve, to_dataset
+
+FIXED_METHODS = {
+    "bosh3": diffrax.Bosh3,
+    "tsit5": diffrax.Tsit5,
+    "dopri5": diffrax.Dopri5,
+    "ralston": diffrax.Ralston,
+    "heun": diffrax.Heun,
+}
+
+#: Fraction of the explicit stability limit used by the default fixed step.
+STABILITY_SAFETY = 0.9
+
+STATUS_OK, STATUS_FAILED, STATUS_PENDING = "ok", "failed", "pending"
+
+
+class CampaignError(ValueError):
+    """A campaign that cannot run as asked (store mismatch, bad dispersion, ...)."""
+
+
+# --- sampling ----------------------------------------------------------------------------------
+
+
+def _key_id(key: str) -> int:
+    return zlib.crc32(key.encode()) & 0x7FFFFFFF
+
+
+def sample(scenario: Scenario, seed: int, runs) -> dict[str, np.ndarray]:
+    """Dispersed values for the run indices ``runs``: {dotted key: float64 array}.
+
+    Value of key k for run i: fold_in(fold_in(PRNGKey(seed), crc32(k)), i), then
+    low + (high - low) U[0, 1) (uniform) or mean + std N(0, 1) (normal).
+    """
+    runs = jnp.asarray(np.asarray(runs, dtype=np.uint32))
+    base = jax.random.PRNGKey(seed)
+    out = {}
+    for key, dist in scenario.dispersions.items():
+        stream = jax.random.fold_in(base, _key_id(key))
+        keys = jax.vmap(lambda i, s=stream: jax.random.fold_in(s, i))(runs)
+        if isinstance(dist, UniformDispersion):
+            u = jax.vmap(lambda k: jax.random.uniform(k, dtype=jnp.float64))(keys)
+            values = dist.low + (dist.high - dist.low) * u
+        else:
+            assert isinstance(dist, NormalDispersion)
+            z = jax.vmap(lambda k: jax.random.normal(k, dtype=jnp.float64))(keys)
+            values = dist.mean + dist.std * z
+        out[key] = np.asarray(values)
+    return out
+
+
+# --- the batch plan -----------------------------------------------------------------------------
+
+
+def _with_value(scenario: Scenario, key: str, value: float) -> Scenario:
+    data = tomllib.loads(scenario.to_toml())
+    data.pop("dispersions", None)
+    node = data
+    parts = split_key(key)
+    for part in parts[:-1]:
+        node = node[part]
+    node[parts[-1]] = value
+    return validate_scenario(data)
+
+
+def _partition(scenario: Scenario):
+    loop = closed_loop(scenario)
+    x0 = jnp.asarray(scenario.initial.as_list())
+    dyn, static = eqx.partition((loop, x0), eqx.is_array)
+    leaves, treedef = jax.tree_util.tree_flatten(dyn)
+    return [np.asarray(leaf) for leaf in leaves], treedef, static
+
+
+def _probe_values(nominal: float) -> tuple[float, float]:
+    if not math.isfinite(nominal):
+        return 1234.5, 2345.25
+    return 1.5 * nominal + 0.125 * (1 + abs(nominal)), 1.25 * nominal + 0.0625 * (1 + abs(nominal))
+
+
+def _nominal_value(scenario: Scenario, key: str) -> float:
+    node: Any = tomllib.loads(scenario.to_toml())
+    for part in split_key(key):
+        node = node[part]
+    return float(node)
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where a dispersed key lands: flat positions in leaf ``leaf`` of the (loop, x0) pytree."""
+
+    leaf: int
+    positions: tuple[int, ...]
+
+
+class Plan:
+    """Everything that defines a campaign's compiled batch: fixed for the whole campaign."""
+
+    def __init__(self, scenario: Scenario, batch_size: int | None = None):
+        self.scenario = scenario
+        self.batch_size = int(batch_size or scenario.campaign.batch_size)
+        self.keys = list(scenario.dispersions)
+        self.ts = output_times(scenario.duration_h * 3600.0, scenario.output_dt_s)
+        self.leaves, self.treedef, self.static = _partition(scenario)
+        self.targets = [self._locate(key) for key in self.keys]
+        cfg = scenario.campaign
+        self.integrator = cfg.integrator
+        self.dt_s: float | None = None
+        self.segments: tuple[tuple[int, ...], ...] = ()
+        if cfg.integrator == "fixed":
+            self.dt_s = cfg.dt_s if cfg.dt_s is not None else self._stable_step()
+            self.segments = fixed_grid(self.ts, cfg.start_s, cfg.start_dt_s, self.dt_s)
+
+    def _locate(self, key: str) -> list[Target]:
+        nominal = _nominal_value(self.scenario, key)
+        found: list[Target] | None = None
+        for probe in _probe_values(nominal):
+            try:
+                leaves, treedef, static = _partition(_with_value(self.scenario, key, probe))
+            except ScenarioError as exc:
+                raise ScenarioError(f"dispersions.{key}: cannot probe the key ({exc})") from None
+            same_static = str(jax.tree_util.tree_structure(static)) == str(
+                jax.tree_util.tree_structure(self.static)
+            ) and all(
+                a is b or a == b
+                for a, b in zip(
+                    jax.tree_util.tree_leaves(static),
+                    jax.tree_util.tree_leaves(self.static),
+                    strict=True,
+                )
+            )
+            if treedef != self.treedef or not same_static:
+                raise ScenarioError(
+                    f"dispersions.{key}: cannot be dispersed (it changes the compiled program)"
+                )
+            targets = []
+            for i, (new, old) in enumerate(zip(leaves, self.leaves, strict=True)):
+                changed = np.flatnonzero(
+                    ~(
+                        (new.ravel() == old.ravel())
+                        | (np.isnan(new.ravel()) & np.isnan(old.ravel()))
+                    )
+                )
+                if changed.size:
+                    if not np.all(new.ravel()[changed] == probe):
+                        raise ScenarioError(
+                            f"dispersions.{key}: cannot be dispersed (the model does not use its "
+                            "value directly)"
+                        )
+                    targets.append(Target(i, tuple(int(c) for c in changed)))
+            if found is not None and found != targets:
+                raise ScenarioError(f"dispersions.{key}: cannot be dispersed (inconsistent use)")
+            found = targets
+        if not found:
+            raise ScenarioError(f"dispersions.{key}: the model does not use this key")
+        return found
+
+    def _stable_step(self) -> float:
+        """90 % of the method's stability limit over the largest |eigenvalue| found."""
+        method = FIXED_METHODS[self.scenario.campaign.method]()
+        limit = stability_limit(method.tableau)
+        rho = float(np.nanmax(spectral_radius(self, self._extreme_values())))
+        if not rho > 0:
+            rho = 1.0 / self.scenario.output_dt_s
+        return min(self.scenario.output_dt_s, STABILITY_SAFETY * limit / rho)
+
+    def _extreme_values(self) -> np.ndarray:
+        """Rows of dispersed values: the nominal, then each key at its low and high end."""
+        nominal = [_nominal_value(self.scenario, k) for k in self.keys]
+        rows = [nominal]
+        for i, dist in enumerate(self.scenario.dispersions.values()):
+            if isinstance(dist, UniformDispersion):
+                ends = (dist.low, dist.high)
+            else:
+                ends = (dist.mean - 4 * dist.std, dist.mean + 4 * dist.std)
+            for value in ends:
+                rows.append([value if j == i else v for j, v in enumerate(nominal)])
+        return np.asarray(rows, dtype=float).reshape(len(rows), len(self.keys))
+
+    def batch_inputs(self, values: np.ndarray) -> list[np.ndarray]:
+        """The dynamic leaves for a batch, (B, ...) each, with the dispersed values put in."""
+        b = values.shape[0]
+        out = [np.broadcast_to(leaf, (b, *leaf.shape)).copy() for leaf in self.leaves]
+        for k, targets in enumerate(self.targets):
+            for t in targets:
+                flat = out[t.leaf].reshape(b, -1)
+                flat[:, list(t.positions)] = values[:, k : k + 1]
+        return out
+
+    def fingerprint(self) -> dict[str, Any]:
+        """What a resumed campaign must match."""
+        return {
+            "scenario_toml": self.scenario.to_toml(),
+            "batch_size": self.batch_size,
+            "integrator": self.integrator,
+            "dt_s": float(self.dt_s) if self.dt_s is not None else "adaptive",
+        }
+
+
+# --- integrators --------------------------------------------------------------------------------
+
+
+def stability_limit(tableau) -> float:
+    """Largest x with |R(-y)| <= 1 for all y in [0, x]: R(z) = 1 + z b^T (I - z A)^-1 1."""
+    s = len(tableau.b_sol)
+    a = np.zeros((s, s))
+    for i, row in enumerate(tableau.a_lower):
+        a[i + 1, : len(row)] = row
+    b = np.asarray(tableau.b_sol)
+    ys = np.linspace(0.0, 20.0, 20001)
+    r = np.array([1 - y * b @ np.linalg.solve(np.eye(s) + y * a, np.ones(s)) for y in ys])
+    bad = np.flatnonzero(np.abs(r) > 1 + 1e-12)
+    return float(ys[bad[0] - 1]) if bad.size else float(ys[-1])
+
+
+def spectral_radius(plan: Plan, values: np.ndarray) -> np.ndarray:
+    """max |eig(dF/dx)| of the closed loop for each row of dispersed ``values``, at x0 and at
+    the target at rest (on the sliding surface s = 0, where the boundary layer is stiffest)."""
+
+    def one(leaves):
+        loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(plan.treedef, leaves), plan.static)
+        at_rest = jnp.concatenate([loop.context.target, jnp.zeros(4)])
+        jac = jax.jacfwd(lambda y: loop(0.0, y))
+        return jnp.stack([jac(x0), jac(at_rest)])
+
+    jacs = np.asarray(jax.jit(jax.vmap(one))(plan.batch_inputs(values)))
+    jacs = jacs.reshape(-1, 8, 8)
+    ok = np.all(np.isfinite(jacs), axis=(1, 2))
+    return np.abs(np.linalg.eigvals(jacs[ok])).max(axis=1) if ok.any() else np.array([np.nan])
+
+
+def fixed_grid(ts: np.ndarray, start_s: float, start_dt_s: float, dt_s: float):
+    """Segments (first interval, intervals, substeps) of the fixed grid between output times.
+
+    Each output interval [t_i, t_i+1] is cut into k_i = ceil((t_i+1 - t_i) / h) equal steps,
+    h = start_dt_s while t_i < start_s, else dt_s; equal consecutive intervals form a segment.
+    """
+    segs: list[list[int]] = []
+    for i in range(len(ts) - 1):
+        width = ts[i + 1] - ts[i]
+        h = start_dt_s if ts[i] < start_s else dt_s
+        k = max(1, math.ceil(width / h - 1e-9))
+        if segs and segs[-1][2] == k and math.isclose(ts[segs[-1][0] + 1] - ts[segs[-1][0]], width):
+            segs[-1][1] += 1
+        else:
+            segs.append([i, 1, k])
+    return tuple(tuple(s) for s in segs)
+
+
+def fixed_grid_solve(loop, x0, ts, segments, method: str):
+    """States at ``ts`` from explicit RK steps of diffrax's ``method`` on the fixed grid."""
+    solver = FIXED_METHODS[method]()
+    term = diffrax.ODETerm(loop)
+    ts = jnp.asarray(ts)
+    state = solver.init(term, ts[0], ts[1], x0, None)
+    carry = (x0, state)
+    out = [x0[None]]
+    for first, n, k in segments:
+        starts = ts[first : first + n]
+        ends = ts[first + 1 : first + n + 1]
+
+        def interval(c, t01, k=k):
+            t0, t1 = t01
+            h = (t1 - t0) / k
+
+            def step(j, c):
+                y, st = c
+                ta = t0 + j * h
+                tb = jnp.where(j == k - 1, t1, ta + h)
+                y, _, _, st, _ = solver.step(term, ta, tb, y, None, st, False)
+                return y, st
+
+            c = jax.lax.fori_loop(0, k, step, c)
+            return c, c[0]
+
+        carry, ys = jax.lax.scan(interval, carry, (starts, ends))
+        out.append(ys)
+    return jnp.concatenate(out)
+
+
+def _first_failure(ts, ys):
+    """Index of the first sample with a non-finite state or l12, l23 <= 0 (len(ts) if none)."""
+    bad_value = ~jnp.all(jnp.isfinite(ys), axis=-1)
+    collided = (ys[:, 2] <= 0) | (ys[:, 3] <= 0)
+    bad = bad_value | collided
+    first = jnp.where(jnp.any(bad), jnp.argmax(bad), ys.shape[0])
+    kind = jnp.where(jnp.any(collided & ~bad_value), 2, jnp.where(jnp.any(bad_value), 1, 0))
+    return first, kind
+
+
+def _make_batch_fn(plan: Plan):
+    ts = jnp.asarray(plan.ts)
+    cfg = plan.scenario.solver
+    method = plan.scenario.campaign.method
+    static, treedef = plan.static, plan.treedef
+
+    def one(leaves):
+        loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(treedef, leaves), static)
+        if plan.integrator == "fixed":
+            ys = fixed_grid_solve(loop, x0, ts, plan.segments, method)
+            code = jnp.asarray(0)
+            steps = jnp.asarray(sum(n * k for _, n, k in plan.segments))
+        else:
+            ys, code, steps = solve(loop, x0, ts, cfg.method, cfg.rtol, cfg.atol, cfg.max_steps)
+        first, kind = _first_failure(ts, ys)
+        valid = jnp.arange(ts.shape[0]) < first
+        ys = jnp.where(valid[:, None], ys, jnp.nan)
+        u, forces, ok, q = outputs(loop, ts, ys)
+        return ys, u, forces, ok & valid, q, code, steps, first, kind
+
+    return jax.jit(jax.vmap(one))
+
+
+@functools.lru_cache(maxsize=4)
+def _cached(scenario_toml: str, batch_size: int) -> tuple[Plan, Callable]:
+    plan = Plan(validate_scenario(tomllib.loads(scenario_toml)), batch_size)
+    return plan, _make_batch_fn(plan)
+
+
+def plan_for(scenario: Scenario, batch_size: int | None = None) -> tuple[Plan, Callable]:
+    """The campaign plan and its compiled batch function (cached per scenario and batch size)."""
+    return _cached(scenario.to_toml(), int(batch_size or scenario.campaign.batch_size))
+
+
+def _reason(kind: int, first: int, code: int, ts: np.ndarray) -> str:
+    if code != 0:
+        return f"solver: {diffrax.RESULTS._index_to_message[code].splitlines()[0]}"  # type: ignore[attr-defined]
+    if kind == 2:
+        return f"collision: l12 or l23 <= 0 at t = {ts[first]:g} s"
+    if kind == 1:
+        return f"non-finite state at t = {ts[first]:g} s"
+    return ""
+
+
+def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) -> dict[str, Any]:
+    """Solve batch ``batch`` (runs batch*B ... batch*B + B - 1, padded past N): numpy arrays.
+
+    A pure function of its arguments (the unit of work sent to dask workers).
+    """
+    plan, fn = _cached(scenario_toml, batch_size)
+    runs = np.arange(batch * batch_size, (batch + 1) * batch_size)
+    values = sample(plan.scenario, seed, runs)
+    table = (
+        np.stack([values[k] for k in plan.keys], axis=1) if plan.keys else np.zeros((len(runs), 0))
+    )
+    ys, u, forces, ok, q, code, steps, first, kind = jax.device_get(fn(plan.batch_inputs(table)))
+    failed = (np.asarray(code) != 0) | (np.asarray(kind) != 0)
+    reasons = [
+        _reason(int(kd), int(f), int(c), plan.ts)
+        for kd, f, c in zip(kind, first, code, strict=True)
+    ]
+    return {
+        "runs": runs,
+        "values": values,
+        "ys": ys,
+        "u": u,
+        "forces": forces,
+        "realizable": ok,
+        "q": q,
+        "steps": np.asarray(steps, dtype=np.int64),
+        "status": np.where(failed, STATUS_FAILED, STATUS_OK).astype(object),
+        "failure_reason": np.asarray(reasons, dtype=object),
+    }
+
+
+# --- the store ----------------------------------------------------------------------------------
+
+_RUN_VARS_EXTRA = ("status", "failure_reason", "solver_steps")
+
+
+def _batch_dataset(plan: Plan, res: dict[str, Any], n_runs: int) -> xr.Dataset:
+    keep = res["runs"] < n_runs
+    ds = to_dataset(
+        plan.scenario,
+        plan.ts,
+        res["ys"][keep],
+        res["u"][keep],
+        res["forces"][keep],
+        res["realizable"][keep],
+        res["q"][keep],
+    )
+    ds.attrs = {}
+    for key, values in res["values"].items():
+        ds[key] = ("run", values[keep], {"long_name": f"dispersed value of {key}"})
+    ds["status"] = (
+        "run",
+        res["status"][keep].astype(object),
+        {"long_name": "ok, failed or pending"},
+    )
+    ds["failure_reason"] = ("run", res["failure_reason"][keep].astype(object))
+    ds["solver_steps"] = ("run", res["steps"][keep])
+    return ds.assign_coords(run=("run", res["runs"][keep]))
+
+
+def _create_store(path: Path, plan: Plan, seed: int, n_runs: int) -> None:
+    import dask.array as da
+
+    b, n_t = plan.batch_size, len(plan.ts)
+    n_batches = math.ceil(n_runs / b)
+    # One batch computed symbolically gives names, dtypes and attributes without a solve.
+    proto = {
+        "runs": np.arange(1),
+        "values": {k: np.zeros(1) for k in plan.keys},
+        "ys": np.zeros((1, n_t, 8)),
+        "u": np.zeros((1, n_t, 3)),
+        "forces": np.zeros((1, n_t, 3)),
+        "realizable": np.zeros((1, n_t), dtype=bool),
+        "q": np.zeros((1, n_t, 3)),
+        "steps": np.zeros(1, dtype=np.int64),
+        "status": np.array([STATUS_PENDING], dtype=object),
+        "failure_reason": np.array([""], dtype=object),
+    }
+    ds1 = _batch_dataset(plan, proto, 1)
+    variables: dict[Any, Any] = {}
+    encoding: dict[Any, Any] = {}
+    for name, var in ds1.data_vars.items():
+        shape = (n_runs, *var.shape[1:])
+        chunks = (b, *var.shape[1:])
+        if var.dtype == object:
+            fill = STATUS_PENDING if name == "status" else ""
+            data: Any = np.full(shape, fill, dtype=object)
+        else:
+            fill_value = False if var.dtype == bool else (-1 if var.dtype.kind == "i" else np.nan)
+            data = da.full(shape, fill_value, dtype=var.dtype, chunks=chunks)
+        variables[name] = (var.dims, data, var.attrs)
+        encoding[name] = {"chunks": chunks}
+    variables["batch_done"] = (
+        "batch",
+        da.zeros(n_batches, dtype="i1", chunks=1),
+        {"long_name": "1 once the batch's runs are written (written after them)"},
+    )
+    encoding["batch_done"] = {"chunks": (1,)}
+    ds = xr.Dataset(
+        variables,
+        coords={"run": ("run", np.arange(n_runs)), "time": ("time", plan.ts, {"units": "s"})},
+    )
+    ds.attrs.update(
+        scenario=plan.scenario.name,
+        model=plan.scenario.formation.model,
+        controller=plan.scenario.controller.name,
+        coulomb_formation_version=__version__,
+        seed=int(seed),
+        runs=int(n_runs),
+        dispersed_keys=list(plan.keys),
+        **plan.fingerprint(),
+    )
+    ds.to_zarr(path, mode="w-", compute=False, consolidated=False, encoding=encoding)
+
+
+def _check_store(path: Path, plan: Plan, seed: int, n_runs: int) -> np.ndarray:
+    ds = xr.open_zarr(path, consolidated=False)
+    want = {"seed": int(seed), "runs": int(n_runs), **plan.fingerprint()}
+    for key, value in want.items():
+        have = ds.attrs.get(key)
+        if have != value:
+            what = "scenario" if key == "scenario_toml" else key
+            raise CampaignError(
+                f"{path}: cannot resume: the store was made with a different {what}"
+                + ("" if key == "scenario_toml" else f" ({have} != {value})")
+            )
+    return np.asarray(ds["batch_done"].values)
+
+
+def _write_batch(path: Path, plan: Plan, res: dict[str, Any], n_runs: int, batch: int) -> None:
+    ds = _batch_dataset(plan, res, n_runs)
+    start = batch * plan.batch_size
+    region = {"run": slice(start, start + ds.sizes["run"])}
+    ds.drop_vars("time").to_zarr(path, region=region, consolidated=False)
+    flag = xr.Dataset({"batch_done": ("batch", np.ones(1, dtype="i1"))})
+    flag.to_zarr(path, region={"batch": slice(batch, batch + 1)}, consolidated=False)
+
+
+# --- running -------------------------------------------------------------------------------------
+
+
+@dataclass
+class Progress:
+    """What `run_campaign` reports after each batch."""
+
+    batch: int
+    runs_done: int
+    runs_total: int
+    elapsed_s: float
+
+
+def run_campaign(
+    scenario: Scenario,
+    runs: int,
+    store: str | Path,
+    seed: int = 0,
+    batch_size: int | None = None,
+    resume: bool = False,
+    scheduler: str | None = None,
+    on_batch: Callable[[Progress], None] | None = None,
+) -> Path:
+    """Run (or resume) a campaign of ``runs`` dispersed runs into the zarr ``store``.
+
+    ``scheduler``: None runs the batches here, in order; a dask.distributed address
+    (``tcp://host:port``) or a `distributed.Client` sends them to that cluster, and this process
+    writes each batch as it comes back. ``on_batch`` is called after each batch is written
+    (progress bars; an exception raised there stops the campaign, resumable).
+    """
+    if runs < 1:
+        raise CampaignError("--runs must be at least 1")
+    path = Path(store)
+    plan, _ = plan_for(scenario, batch_size)
+    n_batches = math.ceil(runs / plan.batch_size)
+    if path.exists():
+        if not resume:
+            raise CampaignError(f"{path} exists: pass --resume to continue it, or remove it")
+        done = _check_store(path, plan, seed, runs)
+    else:
+        _create_store(path, plan, seed, runs)
+        done = np.zeros(n_batches, dtype="i1")
+    todo = [b for b in range(n_batches) if not done[b]]
+    runs_done = int(
+        sum(min(plan.batch_size, runs - b * plan.batch_size) for b in range(n_batches) if done[b])
+    )
+    toml = plan.scenario.to_toml()
+    start = time.perf_counter()
+
+    def finished(batch: int, res: dict[str, Any]) -> None:
+        nonlocal runs_done
+        _write_batch(path, plan, res, runs, batch)
+        runs_done += int(np.sum(res["runs"] < runs))
+        if on_batch is not None:
+            on_batch(Progress(batch, runs_done, runs, time.perf_counter() - start))
+
+    if scheduler is None:
+        for b in todo:
+            finished(b, compute_batch(toml, seed, plan.batch_size, b))
+    else:
+        _run_distributed(scheduler, toml, seed, plan.batch_size, todo, finished)
+    return path
+
+
+def _run_distributed(scheduler, toml: str, seed: int, batch_size: int, todo, finished) -> None:
+    from distributed import Client, as_completed
+
+    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    try:
+        tag = f"{zlib.crc32(toml.encode()):08x}-{seed}-{batch_size}"
+        futures = {
+            client.submit(
+                compute_batch, toml, seed, batch_size, b, key=f"coulomb-batch-{tag}-{b}", retries=3
+            ): b
+            for b in todo
+        }
+        for future in as_completed(futures):
+            finished(futures[future], future.result())
+            future.release()
+    finally:
+        if client is not scheduler:
+            client.close()
+
+
+def open_campaign(store: str | Path) -> xr.Dataset:
+    """The campaign store as a lazy xarray Dataset."""
+    path = Path(store)
+    if not path.exists():
+        raise CampaignError(f"campaign store not found: {path}")
+    return xr.open_zarr(path, consolidated=False)
+
+
+__all__ = [
+    "CampaignError",
+    "Plan",
+    "Progress",
+    "compute_batch",
+    "open_campaign",
+    "plan_for",
+    "run_campaign",
+    "sample",
+]

@@ -1,0 +1,213 @@
+"""Monte Carlo campaigns (campaign.py): sampling, batches, the zarr store, resume, dask, CLI.
+
+Campaigns here are short (0.5 h, 5 min outputs, a few runs, batches of 4) and share one
+compiled batch function per (scenario, batch size) through campaign.plan_for's cache.
+"""
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from coulomb_formation import campaign
+from coulomb_formation.campaign import CampaignError, open_campaign, run_campaign, sample
+from coulomb_formation.scenario import ScenarioError, load_scenario
+
+DISPERSIONS = [
+    'dispersions."initial.l12"={dist="uniform",low=40.5,high=41.5}',
+    'dispersions."initial.theta"={dist="normal",mean=0.1,std=0.01}',
+]
+SHORT = ["duration_h=0.5", "output_dt_s=300"]
+RUNS, BATCH, SEED = 10, 4, 7
+MODEL_VARS = ["theta", "psi", "l12", "l23", "theta_dot", "psi_dot", "l12_dot", "l23_dot",
+              "Q12", "Q13", "Q23", "F12", "F13", "F23", "realizable", "q1", "q2", "q3"]  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def scenario():
+    return load_scenario("paper", SHORT + DISPERSIONS)
+
+
+@pytest.fixture(scope="session")
+def local_store(tmp_path_factory, scenario):
+    path = tmp_path_factory.mktemp("mc") / "local.zarr"
+    run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH)
+    return path, open_campaign(path).load()
+
+
+def test_sampling_is_a_pure_function_of_seed_and_run(scenario):
+    whole = sample(scenario, SEED, np.arange(10))
+    parts = [sample(scenario, SEED, np.arange(0, 3)), sample(scenario, SEED, np.arange(3, 10))]
+    for key in whole:
+        joined = np.concatenate([p[key] for p in parts])
+        assert np.array_equal(whole[key].view(np.int64), joined.view(np.int64)), key
+    other = sample(scenario, SEED + 1, np.arange(10))
+    assert not np.any(other["initial.l12"] == whole["initial.l12"])
+    # A key's stream does not depend on which other keys are dispersed.
+    alone = load_scenario("paper", SHORT + DISPERSIONS[:1])
+    assert np.array_equal(sample(alone, SEED, np.arange(10))["initial.l12"], whole["initial.l12"])
+
+
+def test_samples_follow_their_distributions(scenario):
+    values = sample(scenario, 0, np.arange(4000))
+    l12, theta = values["initial.l12"], values["initial.theta"]
+    assert l12.min() >= 40.5 and l12.max() < 41.5
+    assert abs(l12.mean() - 41.0) < 0.02  # std of the mean: 0.29 / sqrt(4000) = 0.005
+    assert abs(theta.mean() - 0.1) < 0.001 and abs(theta.std() - 0.01) < 0.0005
+
+
+def test_store_has_runs_times_variables_and_dispersed_keys(local_store, scenario):
+    _, ds = local_store
+    assert ds.sizes["run"] == RUNS and ds.sizes["time"] == 7  # 0, 5, ..., 30 min
+    assert list(ds["run"].values) == list(range(RUNS))
+    for name in MODEL_VARS:
+        assert ds[name].dims == ("run", "time"), name
+    assert ds["theta"].attrs["units"] == "rad" and ds["Q12"].attrs["units"] == "C^2"
+    for key in ("initial.l12", "initial.theta", "status", "failure_reason", "solver_steps"):
+        assert ds[key].dims == ("run",)
+    assert list(ds["batch_done"].values) == [1, 1, 1]  # 10 runs in batches of 4
+    assert set(ds["status"].values) == {"ok"}
+    assert np.all(ds["failure_reason"].values == "")
+    assert ds.attrs["seed"] == SEED and ds.attrs["runs"] == RUNS
+    assert ds.attrs["batch_size"] == BATCH and ds.attrs["integrator"] == "fixed"
+    # The stored dispersed values are the samples, and the runs started from them.
+    values = sample(scenario, SEED, np.arange(RUNS))
+    np.testing.assert_array_equal(ds["initial.l12"].values, values["initial.l12"])
+    np.testing.assert_array_equal(ds["l12"].values[:, 0], values["initial.l12"])
+    np.testing.assert_array_equal(ds["theta"].values[:, 0], values["initial.theta"])
+    assert np.all(np.isfinite(ds["theta"].values))
+    # The lengths move towards the target (40 m, 30 m) under the paper's controller.
+    assert np.all(np.abs(ds["l12"].values[:, -1] - 40.0) < np.abs(values["initial.l12"] - 40.0))
+
+
+def test_a_batch_equals_a_single_adaptive_run(local_store, scenario):
+    """Run 3 of the campaign against `simulate` of the same scenario (adaptive Tsit5 1e-9)."""
+    from coulomb_formation.simulate import simulate
+
+    _, ds = local_store
+    l12, theta = float(ds["initial.l12"][3]), float(ds["initial.theta"][3])
+    single = simulate(
+        load_scenario("paper", SHORT + [f"initial.l12={l12!r}", f"initial.theta={theta!r}"])
+    )
+    for name, tol in (("theta", 1e-9), ("psi", 1e-9), ("l12", 1e-7), ("l23", 1e-7)):
+        # rad, m; the fixed grid's largest error is in the lengths' first-minutes transient.
+        np.testing.assert_allclose(ds[name].values[3], single[name].values, rtol=0, atol=tol)
+
+
+def test_resume_after_a_crash_gives_the_uninterrupted_store(tmp_path, local_store, scenario):
+    path = tmp_path / "crash.zarr"
+    seen = []
+
+    def crash_after_two(progress):
+        seen.append(progress.batch)
+        if len(seen) == 2:
+            raise KeyboardInterrupt  # as a Ctrl-C between batches
+
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, on_batch=crash_after_two)
+    partial = open_campaign(path).load()
+    assert list(partial["batch_done"].values) == [1, 1, 0]
+    assert list(partial["status"].values[8:]) == ["pending", "pending"]
+    assert np.all(np.isnan(partial["theta"].values[8:]))
+    with pytest.raises(CampaignError, match="--resume"):
+        run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH)
+    with pytest.raises(CampaignError, match="different seed"):
+        run_campaign(scenario, RUNS, path, seed=SEED + 1, batch_size=BATCH, resume=True)
+    resumed = []
+    run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, resume=True,
+                 on_batch=lambda p: resumed.append(p.batch))  # fmt: skip
+    assert resumed == [2]  # only the missing batch is computed
+    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+
+
+def test_a_half_written_batch_is_recomputed(tmp_path, local_store, scenario):
+    """A process killed between a batch's data and its done flag: resume rewrites that batch."""
+    path = tmp_path / "killed.zarr"
+    run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH)
+    flag = xr.Dataset({"batch_done": ("batch", np.zeros(1, dtype="i1"))})
+    flag.to_zarr(path, region={"batch": slice(1, 2)}, consolidated=False)
+    garbage = xr.Dataset({"theta": (("run", "time"), np.full((4, 7), 9.0))})
+    garbage.to_zarr(path, region={"run": slice(4, 8)}, consolidated=False)
+    resumed = []
+    run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, resume=True,
+                 on_batch=lambda p: resumed.append(p.batch))  # fmt: skip
+    assert resumed == [1]
+    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+
+
+def test_other_batch_size_same_samples_results_to_round_off(tmp_path, local_store, scenario):
+    path = tmp_path / "b5.zarr"
+    run_campaign(scenario, RUNS, path, seed=SEED, batch_size=5)
+    other, ds = open_campaign(path).load(), local_store[1]
+    for key in ("initial.l12", "initial.theta"):
+        np.testing.assert_array_equal(other[key].values, ds[key].values)
+    for name in ("theta", "psi", "l12", "l23"):
+        diff = np.max(np.abs(other[name].values - ds[name].values))
+        assert diff <= 1e-12, (name, diff)  # measured: 0 (README "Monte Carlo")
+
+
+def test_failing_runs_are_recorded_and_the_campaign_goes_on(tmp_path):
+    sc = load_scenario(
+        "paper", SHORT + ['dispersions."initial.l23"={dist="uniform",low=-30,high=31}']
+    )
+    path = tmp_path / "fail.zarr"
+    run_campaign(sc, 8, path, seed=1, batch_size=BATCH)
+    ds = open_campaign(path).load()
+    bad = ds["initial.l23"].values <= 0
+    assert bad.any() and (~bad).any()
+    assert list(ds["status"].values[bad]) == ["failed"] * int(bad.sum())
+    assert all(
+        r.startswith("collision: l12 or l23 <= 0 at t = 0 s")
+        for r in ds["failure_reason"].values[bad]
+    )
+    assert set(ds["status"].values[~bad]) == {"ok"}
+    assert np.all(np.isfinite(ds["l23"].values[~bad]))
+    assert np.all(np.isnan(ds["l23"].values[bad]))
+
+
+def test_dispersions_must_be_numeric_model_values():
+    with pytest.raises(ScenarioError, match=r"dispersions\.initial\.l99: no such key"):
+        load_scenario("paper", ['dispersions."initial.l99"={dist="normal",mean=1,std=1}'])
+    with pytest.raises(ScenarioError, match=r"dispersions\.solver\.rtol: cannot be dispersed"):
+        load_scenario("paper", ['dispersions."solver.rtol"={dist="normal",mean=1,std=1}'])
+    with pytest.raises(ScenarioError, match=r"dispersions\.controller\.name: cannot be dispersed"):
+        load_scenario("paper", ['dispersions."controller.name"={dist="normal",mean=1,std=1}'])
+    with pytest.raises(ScenarioError, match=r"dispersions\.controller\.c: not a number"):
+        load_scenario("paper", ['dispersions."controller.c"={dist="normal",mean=1,std=1}'])
+    with pytest.raises(ScenarioError, match="high must be greater than low"):
+        load_scenario("paper", ['dispersions."initial.l12"={dist="uniform",low=2,high=1}'])
+
+
+def test_dispersed_model_parameters_reach_every_leaf():
+    sc = load_scenario(
+        "paper", SHORT + ['dispersions."physics.debye_length_m"={dist="uniform",low=100,high=200}']
+    )
+    plan, _ = campaign.plan_for(sc, 2)
+    (targets,) = plan.targets
+    assert len(targets) == 2  # the plant's params and the controller's copy
+
+
+def test_dask_cluster_store_equals_local_store(tmp_path, local_store, scenario):
+    distributed = pytest.importorskip("distributed")
+    path = tmp_path / "dask.zarr"
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster, distributed.Client(cluster) as client:  # fmt: skip
+        run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, scheduler=client)
+    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+
+
+def test_cli_montecarlo_non_tty_is_quiet(tmp_path, runner, local_store, scenario):
+    from coulomb_formation.cli import app
+
+    toml = tmp_path / "mc.toml"
+    toml.write_text(scenario.to_toml())
+    out = tmp_path / "cli.zarr"
+    args = ["montecarlo", str(toml), "--runs", str(RUNS), "--seed", str(SEED),
+            "--batch-size", str(BATCH), "--out", str(out)]  # fmt: skip
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert result.output.strip().splitlines() == [result.output.strip()]  # one line, no bar
+    assert f"{RUNS} runs (0 failed)" in result.output
+    xr.testing.assert_identical(open_campaign(out).load(), local_store[1])
+    again = runner.invoke(app, args)
+    assert again.exit_code != 0 and "--resume" in str(again.exception)
