@@ -85,45 +85,55 @@ def _normalised_charge_sq(u, q_max):
     return jnp.where(ok, cost, jnp.inf)
 
 
-_GRID = 256
-_GOLDEN_ITERATIONS = 60
+# charge pairs (q_i, q_j) and the products whose ratio is theirs: q_i^2 / q_j^2 = u_a^2 / u_b^2
+_CROSSINGS = (((0, 1), (1, 2)), ((0, 2), (0, 2)), ((1, 2), (0, 1)))
+# q_i^2 = u_a u_b / u_c
+_CHARGE_SQ = ((0, 1, 2), (0, 2, 1), (1, 2, 0))
 
 
-def min_max_charge_member(u_p, n, q_max, scale):
-    """alpha of the realizable family member whose largest |q_i| / q_max_i is smallest.
+def _quadratic_roots(a, b, c):
+    """Real roots of a x^2 + b x + c (NaN where none; the linear root when a = 0)."""
+    disc = b**2 - 4 * a * c
+    sq = jnp.sqrt(jnp.where(disc >= 0, disc, jnp.nan))
+    # the numerically stable pair: q = -(b + sign(b) sq) / 2, roots q / a and c / q
+    q = -0.5 * (b + jnp.where(b >= 0, 1.0, -1.0) * sq)
+    safe_a = jnp.where(a == 0, 1.0, a)
+    safe_q = jnp.where(q == 0, 1.0, q)
+    r1 = jnp.where(a == 0, jnp.where(b == 0, jnp.nan, -c / jnp.where(b == 0, 1.0, b)), q / safe_a)
+    r2 = jnp.where(q == 0, jnp.nan, c / safe_q)
+    return jnp.stack([r1, r2])
 
-    Minimises J(alpha) = max_i q_i(alpha)^2 / q_max_i^2 over the realizable set
-    {alpha : prod_i (u_p,i + alpha n_i) >= 0}. J -> inf at every end of every realizable interval
-    (a charge diverges where a product in a denominator vanishes, and as |alpha| -> inf), so the
-    minimum is interior: a grid over alpha = scale tan(pi (t - 1/2)), t in (0, 1), brackets it and
-    a golden-section search refines it (to ~1e-12 relative in t).
+
+def min_max_charge_member(u_p, n, q_max):
+    """alpha of the realizable member of u_p + alpha n whose largest |q_i| / q_max_i is smallest.
+
+    J(alpha) = max_i q_i(alpha)^2 / q_max_i^2 tends to infinity at both ends of every realizable
+    interval (a charge diverges where a denominator product vanishes, and as |alpha| -> inf), so
+    the minimum is interior and is one of: a crossing q_i / q_max_i = +-q_j / q_max_j, which is
+    |u_a| / q_max_i = |u_b| / q_max_j for the products of `_CROSSINGS` (linear in alpha), or a
+    stationary point of one q_i^2 = u_a u_b / u_c, the roots of
+    (n_a n_b n_c) alpha^2 + (2 n_a n_b p_c) alpha + p_c (p_a n_b + n_a p_b) - n_c p_a p_b = 0.
+    All twelve candidates are evaluated in closed form; the best realizable one is returned.
     """
-    t = (jnp.arange(_GRID) + 0.5) / _GRID
-
-    def alpha_of(tt):
-        return scale * jnp.tan(jnp.pi * (tt - 0.5))
-
-    def cost(tt):
-        a = alpha_of(tt)
-        return _normalised_charge_sq(u_p[None, :] + a[..., None] * n[None, :], q_max)
-
-    costs = cost(t)
-    k = jnp.argmin(costs)
-    lo = jnp.maximum(t[k] - 1.0 / _GRID, 1e-12)
-    hi = jnp.minimum(t[k] + 1.0 / _GRID, 1.0 - 1e-12)
-    inv_phi = (jnp.sqrt(5.0) - 1.0) / 2.0
-
-    def step(_, bracket):
-        lo, hi = bracket
-        c = hi - inv_phi * (hi - lo)
-        d = lo + inv_phi * (hi - lo)
-        fc, fd = cost(jnp.stack([c, d]))
-        return jnp.where(fc < fd, jnp.stack([lo, d]), jnp.stack([c, hi]))
-
-    lo, hi = jax.lax.fori_loop(0, _GOLDEN_ITERATIONS, step, jnp.stack([lo, hi]))
-    t_best = 0.5 * (lo + hi)
-    better = cost(t_best[None])[0] <= costs[k]
-    return jnp.where(better, alpha_of(t_best), alpha_of(t[k]))
+    p = u_p
+    cands = []
+    for (i, j), (a, b) in _CROSSINGS:
+        for sign in (1.0, -1.0):
+            den = n[a] * q_max[j] - sign * n[b] * q_max[i]
+            num = p[a] * q_max[j] - sign * p[b] * q_max[i]
+            cands.append(jnp.where(den == 0, jnp.nan, -num / jnp.where(den == 0, 1.0, den))[None])
+    for a, b, c in _CHARGE_SQ:
+        cands.append(
+            _quadratic_roots(
+                n[a] * n[b] * n[c],
+                2 * n[a] * n[b] * p[c],
+                p[c] * (p[a] * n[b] + n[a] * p[b]) - n[c] * p[a] * p[b],
+            )
+        )
+    alpha = jnp.concatenate(cands)
+    cost = _normalised_charge_sq(p[None, :] + alpha[:, None] * n[None, :], q_max)
+    cost = jnp.where(jnp.isnan(alpha), jnp.inf, cost)
+    return alpha[jnp.argmin(cost)]
 
 
 class Allocation(eqx.Module):
@@ -153,8 +163,7 @@ def allocate_charges(g_lengths, b, q_max):
     """
     q_max = jnp.broadcast_to(jnp.asarray(q_max, dtype=float), (3,))
     u_p, n = product_family(g_lengths, b)
-    scale = jnp.linalg.norm(u_p) + jnp.finfo(float).tiny
-    alpha = min_max_charge_member(u_p, n, q_max, scale)
+    alpha = min_max_charge_member(u_p, n, q_max)
     u = u_p + alpha * n
     j = _normalised_charge_sq(u, q_max)
     q = charges_from_products(u)
