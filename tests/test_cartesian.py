@@ -85,17 +85,18 @@ def test_no_charge_agrees_with_clohessy_wiltshire(cw_runs):
     """Uncharged craft follow the closed-form CW solution.
 
     linear gravity: the CW equations exactly, so only integration error remains (Dopri8 at
-    rtol 1e-12, dense output): <= 1e-8 m on ~60 m trajectories over 6 h.
+    rtol 1e-12, stepping onto the output times): measured 1e-13 m on trajectories reaching
+    235 m over 6 h; we allow 1e-10 m.
     exact gravity: the first neglected term of the two-body expansion is quadratic,
     |delta a| ~ 3 W^2 |rho|^2 / r_c, driving a response that grows over the quarter orbit; the
-    measured error is 12 |rho_max|^2 / r_c at 40 m offsets, and we allow 20 |rho_max|^2 / r_c.
+    measured error is 0.35 |rho_max|^2 / r_c (4.6e-4 m), and we allow 1.0 |rho_max|^2 / r_c.
     That the deviation *is* this quadratic term is checked by halving the offsets: the error
     falls by 4 (to 1 %).
     """
     err, rho_max, r_c = cw_runs["linear", 40.0]
-    assert err < 1e-8
+    assert err < 1e-10
     err40, rho_max, r_c = cw_runs["exact", 40.0]
-    assert err40 < 20 * rho_max**2 / r_c
+    assert err40 < 1.0 * rho_max**2 / r_c
     err20, _, _ = cw_runs["exact", 20.0]
     assert err40 / err20 == pytest.approx(4.0, rel=1e-2)
 
@@ -121,7 +122,8 @@ def charged_runs():
 
 @pytest.mark.parametrize("gravity", ["exact", "linear"])
 def test_jacobi_integral_conserved(charged_runs, gravity):
-    """Kinetic + centrifugal + gravitational + Coulomb energy is constant to <= 1e-10 relative."""
+    """Kinetic + centrifugal + gravitational + Coulomb energy is constant to <= 1e-10 relative
+    over 6 h (measured 1.4e-14 with Dopri8 at rtol 1e-12)."""
     ts, ys, q, p = charged_runs[gravity]
     jac = np.asarray(jax.jit(jax.vmap(C.jacobi_integral, (0, None, None)))(ys, q, p))
     # the relative measure is meaningful: the Coulomb and kinetic terms are each of order |C|
@@ -150,7 +152,7 @@ def test_coulomb_forces_are_internal():
 def test_centre_of_mass_moves_as_under_gravity_alone(charged_runs):
     """The charged formation's centre of mass follows the closed-form CW motion.
 
-    linear gravity: exactly (integration error only, <= 1e-8 m).
+    linear gravity: exactly (integration error only, <= 1e-10 m).
     exact gravity: compared with a single point mass under exact gravity from the same state
     (no closed form exists). The centre of mass then also feels the tidal self-term
     mean_i[g(rho_i)] - g(rho_cm), quadratic in the spreads d_i = rho_i - rho_cm:
@@ -163,7 +165,7 @@ def test_centre_of_mass_moves_as_under_gravity_alone(charged_runs):
     w = float(p.mean_motion)
     cm = np.asarray(C.centre_of_mass(ys, p.masses_kg))
     ref = clohessy_wiltshire(cm[0], w, ts)
-    assert np.max(np.abs(cm[:, :3] - ref)) < 1e-8
+    assert np.max(np.abs(cm[:, :3] - ref)) < 1e-10
 
     ts, ys, q, p = charged_runs["exact"]
     cm = np.asarray(C.centre_of_mass(ys, p.masses_kg))

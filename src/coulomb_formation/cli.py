@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -233,6 +234,193 @@ def show(name: Annotated[str, typer.Argument(help="built-in scenario name or TOM
     from coulomb_formation.scenario import load_scenario
 
     sys.stdout.write(load_scenario(name).to_toml())
+
+
+def _paper_default(path: str) -> float:
+    """A value of the built-in ``paper`` scenario (the defaults of the analysis commands)."""
+    from coulomb_formation.scenario import load_scenario
+
+    node = load_scenario("paper")
+    for part in path.split("."):
+        node = getattr(node, part)
+    return float(node)  # type: ignore[arg-type]
+
+
+def _member_choice(q13: float | None, min_max: bool, required: bool) -> float | None:
+    if q13 is not None and min_max:
+        raise UserError("give --Q13 VALUE or --min-max-charge, not both")
+    if required and q13 is None and not min_max:
+        raise UserError("give --Q13 VALUE (C^2) or --min-max-charge")
+    return q13
+
+
+Q13Option = Annotated[
+    float | None, typer.Option("--Q13", help="the family member with this Q13, C^2")
+]
+MinMaxOption = Annotated[
+    bool,
+    typer.Option("--min-max-charge", help="the realizable member with the smallest max |q_i|"),
+]
+JsonOption = Annotated[bool, typer.Option("--json", help="print one JSON object")]
+
+
+@app.command()
+def equilibrium(
+    l12: Annotated[float | None, typer.Option("--l12", help="m (default: paper target)")] = None,
+    l23: Annotated[float | None, typer.Option("--l23", help="m (default: paper target)")] = None,
+    mass_kg: Annotated[float | None, typer.Option(help="kg per craft")] = None,
+    mean_motion: Annotated[float | None, typer.Option(help="rad/s")] = None,
+    debye_length_m: Annotated[float | None, typer.Option(help="m; inf = vacuum")] = None,
+    coulomb_constant: Annotated[float | None, typer.Option(help="N m^2/C^2")] = None,
+    radius_m: Annotated[float | None, typer.Option(help="sphere radius, m")] = None,
+    configuration: Annotated[
+        str, typer.Option(help="radial, along-track or orbit-normal")
+    ] = "radial",
+    q13: Q13Option = None,
+    min_max_charge: MinMaxOption = False,
+    json_: JsonOption = False,
+) -> None:
+    """Charges that hold a static collinear line (defaults: the paper scenario)."""
+    import json
+
+    from coulomb_formation.analysis import equilibrium as eqm
+    from coulomb_formation.models.collinear import CollinearParams
+
+    choice = _member_choice(q13, min_max_charge, required=True)
+    if configuration not in eqm.CONFIGURATIONS:
+        raise UserError(f"--configuration: one of {', '.join(eqm.CONFIGURATIONS)}")
+
+    def pick(value, path):
+        return _paper_default(path) if value is None else value
+
+    values = {
+        "l12": pick(l12, "target.l12"),
+        "l23": pick(l23, "target.l23"),
+        "mass_kg": pick(mass_kg, "formation.mass_kg"),
+        "mean_motion": pick(mean_motion, "orbit.mean_motion"),
+        "debye_length_m": pick(debye_length_m, "physics.debye_length_m"),
+        "coulomb_constant": pick(coulomb_constant, "physics.coulomb_constant"),
+        "radius_m": pick(radius_m, "formation.radius_m"),
+    }
+    for key, value in values.items():
+        if not value > 0:
+            raise UserError(f"--{key.replace('_', '-')}: must be positive, got {value}")
+    params = CollinearParams(
+        mean_motion=values["mean_motion"],
+        mass_kg=values["mass_kg"],
+        coulomb_constant=values["coulomb_constant"],
+        debye_length_m=values["debye_length_m"],
+    )
+    try:
+        eq = eqm.equilibrium(
+            values["l12"],
+            values["l23"],
+            params,
+            configuration=configuration,  # type: ignore[arg-type]
+            Q13=choice,
+            radius_m=values["radius_m"],
+        )
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    shown = {k: (v if np.isfinite(v) else "inf") for k, v in values.items()}  # strict JSON
+    out = eq.as_dict() | {"parameters": shown, "member": "Q13" if choice is not None else "min-max"}
+    if json_:
+        typer.echo(json.dumps(out, allow_nan=False))
+        return
+    _print_equilibrium(out)
+
+
+def _print_equilibrium(d: dict) -> None:
+    p = d["parameters"]
+    uc2 = 1e12
+    console.print(
+        f"[bold]{d['configuration']}[/bold] static line, l12 = {d['l12']:g} m, "
+        f"l23 = {d['l23']:g} m (m = {p['mass_kg']:g} kg, W = {p['mean_motion']:.8g} rad/s, "
+        f"k_c = {p['coulomb_constant']:g}, lambda = {p['debye_length_m']} m, "
+        f"R = {p['radius_m']:g} m)"
+    )
+    fam = d["family"]
+    b, v = fam["base"], fam["direction"]
+    console.print(
+        f"family (uC^2): (Q12, Q13, Q23) = ({b[0] * uc2:.6g}, 0, {b[2] * uc2:.6g}) "
+        f"+ Q13 ({v[0]:.6g}, 1, {v[2]:.6g})"
+    )
+    intervals = " U ".join(f"[{_uc2(lo)}, {_uc2(hi)}]" for lo, hi in fam["realizable_Q13"])
+    console.print(f"realizable for Q13 (uC^2) in {intervals or 'no interval'}")
+    label = "min-max-charge member" if d["member"] == "min-max" else "member with the given Q13"
+    table = Table(title=f"{label}: realizable = {d['realizable']}")
+    for col in ("pair", "product (uC^2)", "force (N, + repulsive)"):
+        table.add_column(col, justify="right")
+    for pair in ("12", "13", "23"):
+        table.add_row(pair, f"{d['Q' + pair] * uc2:.6g}", f"{d['F' + pair]:.6g}")
+    console.print(table)
+    craft = Table()
+    for col in ("craft", "charge (uC)", "potential (kV)", "shielded potential (kV)"):
+        craft.add_column(col, justify="right")
+    for i in range(3):
+        craft.add_row(
+            str(i + 1),
+            f"{d[f'q{i + 1}'] * 1e6:.6g}",
+            f"{d['potential_V'][i] / 1e3:.6g}",
+            f"{d['potential_shielded_V'][i] / 1e3:.6g}",
+        )
+    console.print(craft)
+
+
+def _uc2(v) -> str:
+    return str(v) if isinstance(v, str) else f"{v * 1e12:.6g}"
+
+
+@app.command()
+def modes(
+    scenario: Annotated[str, typer.Argument(help="built-in scenario name or TOML file")] = "paper",
+    set_: SetOption = None,
+    q13: Q13Option = None,
+    min_max_charge: MinMaxOption = False,
+    json_: JsonOption = False,
+) -> None:
+    """Linear modes of both models at the scenario's target, equilibrium charges held."""
+    import json
+
+    from coulomb_formation.analysis.linear import scenario_modes
+    from coulomb_formation.scenario import load_scenario
+
+    choice = _member_choice(q13, min_max_charge, required=False)
+    sc = load_scenario(scenario, set_ or [])
+    try:
+        result = scenario_modes(sc, Q13=choice)
+    except ValueError as exc:
+        raise UserError(f"target: {exc}") from None
+    if json_:
+        typer.echo(json.dumps(result.as_dict(), allow_nan=False))
+        return
+    eq = result.equilibrium
+    console.print(
+        f"{sc.name}: {eq.configuration} line l12 = {eq.state[2]:g} m, l23 = {eq.state[3]:g} m, "
+        f"charges (uC) {', '.join(f'{q * 1e6:.4g}' for q in eq.charges)} held constant; "
+        f"W = {sc.orbit.mean_motion:.8g} rad/s"
+    )
+    _print_modes("reduced (paper) model", result.reduced)
+    if result.cartesian:
+        _print_modes(f"Cartesian truth model ({result.gravity} gravity)", result.cartesian)
+    else:
+        console.print("the products are not realizable: no charges, no truth-model modes")
+
+
+def _print_modes(title: str, modes) -> None:
+    table = Table(title=title)
+    for col in ("eigenvalue / W", "period (h)", "mode", "share", ""):
+        table.add_column(col, justify="right" if col != "mode" else "left")
+    for m in modes:
+        lam = m.in_units_of_W
+        if lam.imag < 0:
+            continue  # conjugate pairs shown once
+        text = f"{lam.real:+.4f} ± {lam.imag:.4f}i" if lam.imag > 0 else f"{lam.real:+.4f}"
+        period = f"{m.period_h:.3f}" if np.isfinite(m.period_h) else "-"
+        table.add_row(
+            text, period, m.name, f"{m.share:.2f}", "[red]unstable[/red]" if m.unstable else ""
+        )
+    console.print(table)
 
 
 def main() -> None:

@@ -79,6 +79,6 @@ def write_run(ds: xr.Dataset, folder: Path, figures: bool = True) -> dict[str, A
     write_dataset(ds, folder / "result.nc")
     info = summary(ds)
     write_json(info, folder / "summary.json")
-    if figures:
+    if figures and "l12" in ds:  # the paper's figures need the reduced states (three craft)
         paper_figures(ds, folder / "figures")
     return info

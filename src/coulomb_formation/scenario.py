@@ -19,7 +19,7 @@ import pydantic
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field
 
-from coulomb_formation.constants import COULOMB_CONSTANT_CODATA, GEO_MEAN_MOTION
+from coulomb_formation.constants import COULOMB_CONSTANT_CODATA, GEO_MEAN_MOTION, MU_EARTH
 
 
 class ScenarioError(ValueError):
@@ -35,7 +35,27 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
 class Orbit(_Section):
+    """Circular reference orbit: mean_motion, or radius_m (then W = sqrt(MU_EARTH / r^3))."""
+
     mean_motion: PositiveFinite = Field(GEO_MEAN_MOTION, description="rad/s")
+    radius_m: PositiveFinite | None = Field(
+        None, description="orbit radius, m; alternative to mean_motion (mu = 3.986004418e14)"
+    )
+
+    @pydantic.model_validator(mode="after")
+    def _mean_motion_from_radius(self) -> Orbit:
+        if self.radius_m is None:
+            return self
+        w = math.sqrt(MU_EARTH / self.radius_m**3)
+        if "mean_motion" in self.model_fields_set and not math.isclose(
+            self.mean_motion, w, rel_tol=1e-9
+        ):
+            raise ValueError(
+                f"give mean_motion or radius_m, not both (radius_m = {self.radius_m:g} m means "
+                f"mean_motion = {w:.10g} rad/s, not {self.mean_motion:.10g})"
+            )
+        object.__setattr__(self, "mean_motion", w)  # no re-validation loop
+        return self
 
 
 class Physics(_Section):
@@ -53,12 +73,31 @@ class Physics(_Section):
 
 
 class Formation(_Section):
-    model: Literal["collinear"] = "collinear"
+    model: Literal["collinear", "cartesian"] = Field(
+        "collinear",
+        description="collinear: the paper's reduced model; cartesian: N free craft (truth model)",
+    )
     mass_kg: PositiveFinite = Field(100.0, description="mass of each craft, kg")
     radius_m: PositiveFinite = Field(1.0, description="radius of each craft's sphere, m")
     max_potential_V: Annotated[float, Field(gt=0)] = Field(
         math.inf, description="largest |sphere potential|, V; inf = no limit"
     )
+    gravity: Literal["exact", "linear"] = Field(
+        "exact",
+        description="cartesian model: exact two-body or linear (Clohessy-Wiltshire) gravity",
+    )
+
+
+Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+
+
+class Craft(_Section):
+    """One craft of the cartesian model: Hill-frame state relative to the rotating frame."""
+
+    position_m: Vec3
+    velocity_mps: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    mass_kg: PositiveFinite | None = Field(None, description="kg; default formation.mass_kg")
+    radius_m: PositiveFinite | None = Field(None, description="m; default formation.radius_m")
 
 
 class ReducedState(_Section):
@@ -204,6 +243,14 @@ class Scenario(_Section):
     dispersions: dict[str, Dispersion] = Field(
         default_factory=dict, description="Monte Carlo dispersions by dotted key (campaign.py)"
     )
+    craft: list[Craft] = Field(
+        default_factory=list,
+        description="cartesian model: [[craft]] tables; none = three craft placed from [initial]",
+    )
+
+    @property
+    def n_craft(self) -> int:
+        return len(self.craft) or 3
 
     @pydantic.model_validator(mode="after")
     def _controller_settings(self) -> Scenario:
@@ -257,6 +304,29 @@ class Scenario(_Section):
             return f"not a number (a {type(node).__name__}): only numeric keys can be dispersed"
         return None
 
+    @pydantic.model_validator(mode="after")
+    def _model_and_controller_agree(self) -> Scenario:
+        from coulomb_formation.control import get_controller
+
+        n = self.n_craft
+        if self.craft and self.formation.model != "cartesian":
+            raise ValueError("craft: [[craft]] tables need formation.model = 'cartesian'")
+        entry = get_controller(self.controller.name)
+        if entry.output == "charges":
+            charges = self.controller_settings().model_dump().get("charges_C")
+            if charges is not None and len(charges) != n:
+                raise ValueError(
+                    f"controller.charges_C: {n} craft need {n} charges, got {len(charges)}"
+                )
+        elif n != 3:
+            raise ValueError(
+                f"controller.name: {self.controller.name!r} acts on the reduced state of three "
+                f"craft, the scenario has {n}"
+            )
+        if self.disturbance.kind != "none" and n != 3:
+            raise ValueError("disturbance.kind: acts on the two lengths of three craft")
+        return self
+
     def controller_settings(self) -> BaseModel:
         """The controller's settings, validated by its registered model (defaults filled in)."""
         from coulomb_formation.control import get_controller
@@ -266,17 +336,26 @@ class Scenario(_Section):
 
     def to_toml(self) -> str:
         """The complete scenario as TOML (defaults included), valid as a scenario file."""
-        data = self.model_dump(mode="python")
+        data = _drop_none(self.model_dump(mode="python"))
         if not data["dispersions"]:
             del data["dispersions"]
-        if data["campaign"]["dt_s"] is None:
-            del data["campaign"]["dt_s"]
+        if not data.get("craft"):
+            data.pop("craft", None)  # three craft from [initial]
         data["controller"] = {
             "name": self.controller.name,
             "sample_s": self.controller.sample_s,
             **self.controller_settings().model_dump(mode="python"),
         }
         return tomli_w.dumps(data)
+
+
+def _drop_none(value: Any) -> Any:
+    """TOML has no null: leave unset optional keys out."""
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_drop_none(v) for v in value]
+    return value
 
 
 def _format_errors(exc: pydantic.ValidationError, prefix: str = "") -> str:
@@ -369,13 +448,25 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
+#: Keys that say the same thing another way: overriding one drops the other.
+ALTERNATIVE_KEYS = {"orbit.radius_m": "orbit.mean_motion", "orbit.mean_motion": "orbit.radius_m"}
+
+
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """A copy of ``data`` with each ``KEY=VALUE`` override set at its dotted path."""
+    """A copy of ``data`` with each ``KEY=VALUE`` override set at its dotted path.
+
+    Overriding one of a pair of `ALTERNATIVE_KEYS` (orbit.radius_m / orbit.mean_motion) removes
+    the other, so ``--set orbit.radius_m=...`` works on a file that gives the mean motion.
+    """
     import copy
 
     out = copy.deepcopy(data)
     for text in overrides:
         key, value = parse_override(text)
+        if key in ALTERNATIVE_KEYS:
+            section, _, other = ALTERNATIVE_KEYS[key].rpartition(".")
+            if isinstance(out.get(section), dict):
+                out[section].pop(other, None)
         node = out
         parts = split_key(key)
         for i, part in enumerate(parts[:-1]):

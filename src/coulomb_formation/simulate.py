@@ -28,9 +28,15 @@ from coulomb_formation.control.allocation import (
     is_realizable,
     products_from_charges,
 )
-from coulomb_formation.models import collinear
+from coulomb_formation.models import cartesian, collinear
+from coulomb_formation.models.conversions import (
+    cartesian_to_reduced,
+    length_accelerations_to_craft,
+    middle_craft_offset,
+    reduced_to_cartesian,
+)
 from coulomb_formation.models.disturbance import NoDisturbance, PaperDisturbance
-from coulomb_formation.physics.coulomb import sphere_charge
+from coulomb_formation.physics.coulomb import coulomb_force, sphere_charge
 from coulomb_formation.scenario import Scenario
 
 SOLVERS = {
@@ -109,23 +115,104 @@ def _settings_arrays(settings: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def _control_context(scenario: Scenario) -> ControlContext:
+    settings = scenario.controller_settings().model_dump()
+    return ControlContext(
+        params=model_params(scenario),
+        target=jnp.asarray(scenario.target.as_list()),
+        settings=_settings_arrays(settings),
+        disturbance=disturbance_model(scenario),
+        charge_limit_C=jnp.full(scenario.n_craft, charge_limit(scenario)),
+    )
+
+
 def closed_loop(scenario: Scenario, law=None) -> ClosedLoop:
     """The closed loop of ``scenario``; ``law`` overrides the registered controller's law."""
     entry = get_controller(scenario.controller.name)
-    params = model_params(scenario)
-    dist = disturbance_model(scenario)
-    settings = scenario.controller_settings().model_dump()
-    ctx = ControlContext(
-        params=params,
-        target=jnp.asarray(scenario.target.as_list()),
-        settings=_settings_arrays(settings),
-        disturbance=dist,
-        charge_limit_C=jnp.full(3, charge_limit(scenario)),
-    )
+    ctx = _control_context(scenario)
     return ClosedLoop(
-        params=params,
+        params=ctx.params,
         context=ctx,
-        disturbance=dist,
+        disturbance=ctx.disturbance,
+        law=law or entry.law,
+        law_output=entry.output if law is None else "products",
+    )
+
+
+class CartesianLoop(eqx.Module):
+    """The Cartesian truth model (models/cartesian.py) closed by a control law.
+
+    A products law (the registry's default) gets the reduced state computed from the three
+    Cartesian states (models/conversions.py) and its products are turned into charges by
+    `charges_from_products` (NaN where not realizable: a realizable allocation is the
+    controller's job). A charges law (output="charges") gets the same reduced state when there are
+    three craft, otherwise the (N, 6) Cartesian state. The reduced model's disturbance acts along
+    the line (`length_accelerations_to_craft`).
+    """
+
+    params: cartesian.CartesianParams
+    context: ControlContext
+    disturbance: Any
+    law: Any = eqx.field(static=True)
+    law_output: str = eqx.field(static=True, default="products")
+
+    def observe(self, y):
+        """What the law sees: the reduced state of three craft, else the (N, 6) state."""
+        return cartesian_to_reduced(y) if y.shape[0] == 3 else y
+
+    def law_value(self, t, y):
+        """What the law returns: charges (N,) in C or products (3,) in C^2."""
+        return self.law(t, self.observe(y), self.context)
+
+    def charges(self, t, y):
+        """The craft charges (C) applied at (t, y)."""
+        c = self.law_value(t, y)
+        return c if self.law_output == "charges" else charges_from_products(c)
+
+    def command(self, t, y):
+        """What the vector field needs from the controller: the charges (`solve_sampled`)."""
+        return self.charges(t, y)
+
+    def __call__(self, t, y, args=None):
+        """dy/dt; ``args``, when given, is a held command (zero-order hold)."""
+        q = self.command(t, y) if args is None else args
+        dy = cartesian.state_derivative(y, q, self.params)
+        if y.shape[0] == 3:
+            dy = dy.at[:, 3:].add(length_accelerations_to_craft(y, self.disturbance(t)))
+        return dy
+
+
+def cartesian_params(scenario: Scenario) -> cartesian.CartesianParams:
+    """Truth-model parameters: per-craft masses and radii from [[craft]] or [formation]."""
+    f = scenario.formation
+    n = scenario.n_craft
+    masses = [c.mass_kg or f.mass_kg for c in scenario.craft] or [f.mass_kg] * n
+    radii = [c.radius_m or f.radius_m for c in scenario.craft] or [f.radius_m] * n
+    return cartesian.make_params(
+        jnp.asarray(masses),
+        jnp.asarray(radii),
+        mean_motion=scenario.orbit.mean_motion,
+        coulomb_constant=scenario.physics.coulomb_constant,
+        debye_length_m=scenario.physics.debye_length_m,
+        gravity=f.gravity,
+    )
+
+
+def cartesian_initial_state(scenario: Scenario) -> jax.Array:
+    """(N, 6) from the [[craft]] tables, or three craft on the line of [initial] (CoM at 0)."""
+    if scenario.craft:
+        return jnp.asarray([c.position_m + c.velocity_mps for c in scenario.craft], dtype=float)
+    return reduced_to_cartesian(jnp.asarray(scenario.initial.as_list()))
+
+
+def cartesian_loop(scenario: Scenario, law=None) -> CartesianLoop:
+    """The truth model of ``scenario`` closed by its controller (or ``law``, a products law)."""
+    entry = get_controller(scenario.controller.name)
+    ctx = _control_context(scenario)
+    return CartesianLoop(
+        params=cartesian_params(scenario),
+        context=ctx,
+        disturbance=ctx.disturbance,
         law=law or entry.law,
         law_output=entry.output if law is None else "products",
     )
@@ -142,7 +229,7 @@ def output_times(duration_s: float, output_dt_s: float) -> np.ndarray:
 
 
 @eqx.filter_jit
-def solve(loop: ClosedLoop, x0, ts, method: str, rtol, atol, max_steps: int):
+def solve(loop: ClosedLoop | CartesianLoop, x0, ts, method: str, rtol, atol, max_steps: int):
     """Integrate the closed loop from x0 at ts[0]; states at ts, diffrax result code, steps."""
     solver = SOLVERS[method]()
     sol = diffrax.diffeqsolve(
@@ -218,8 +305,81 @@ def outputs(loop: ClosedLoop, ts, ys):
     return u, forces, is_realizable(u), jax.vmap(loop.charges)(ts, ys)
 
 
+@eqx.filter_jit
+def cartesian_outputs(loop: CartesianLoop, ts, ys):
+    """Charges (T, N); for three craft also the reduced states, products (commanded by a
+    products law, else q_i q_j), forces from the actual distances, realizability, the middle
+    craft's distance from the line."""
+    q = jax.vmap(loop.charges)(ts, ys)
+    if ys.shape[1] != 3:
+        return q, None
+    xs = jax.vmap(cartesian_to_reduced)(ys)
+    if loop.law_output == "products":
+        u = jax.vmap(loop.law_value)(ts, ys)
+    else:
+        u = products_from_charges(q)
+    r = ys[:, :, :3]
+    dist = jnp.stack(
+        [jnp.linalg.norm(r[:, i] - r[:, j], axis=-1) for i, j in ((0, 1), (0, 2), (1, 2))], -1
+    )
+    p = loop.params
+    forces = coulomb_force(products_from_charges(q), dist, p.coulomb_constant, p.debye_length_m)
+    offset = jax.vmap(middle_craft_offset)(ys)
+    return q, (xs, u, forces, is_realizable(u), offset)
+
+
+def simulate_cartesian(scenario: Scenario, law=None) -> xr.Dataset:
+    """Run a ``formation.model = "cartesian"`` scenario (see `cartesian_dataset`)."""
+    loop = cartesian_loop(scenario, law)
+    ts = jnp.asarray(output_times(scenario.duration_h * 3600.0, scenario.output_dt_s))
+    y0 = cartesian_initial_state(scenario)
+    start = time.perf_counter()
+    ys, result, steps = integrate(loop, y0, ts, scenario)
+    q, reduced = cartesian_outputs(loop, ts, ys)
+    ys = np.asarray(ys)
+    wall = time.perf_counter() - start
+    ds = cartesian_dataset(scenario, np.asarray(ts), ys, np.asarray(q), reduced)
+    ds.attrs["solver_steps"] = int(steps)
+    ds.attrs["solver_result"] = int(result)
+    ds.attrs["wall_time_s"] = wall
+    return ds
+
+
+def cartesian_dataset(scenario, ts, ys, q, reduced) -> xr.Dataset:
+    """position, velocity (time, craft, axis), charge (time, craft); for three craft also the
+    reduced states and products/forces/charges of `to_dataset`, and middle_offset."""
+    if reduced is not None:
+        xs, u, forces, ok, offset = (np.asarray(v) for v in reduced)
+        ds = to_dataset(scenario, ts, xs, u, forces, ok, q)
+        ds["middle_offset"] = (
+            "time",
+            offset,
+            {"units": "m", "long_name": "distance of craft 2 from the line through craft 1 and 3"},
+        )
+    else:
+        ds = xr.Dataset(coords={"time": ("time", ts, {"units": "s"})})
+        ds.attrs.update(run_attributes(scenario))
+    ds = ds.assign_coords(craft=np.arange(1, ys.shape[1] + 1), axis=list(cartesian.AXIS_NAMES))
+    frame = "Hill frame (x radial, y along-track, z orbit normal)"
+    ds["position"] = (
+        ("time", "craft", "axis"),
+        ys[:, :, :3],
+        {"units": "m", "long_name": f"craft position, {frame}"},
+    )
+    ds["velocity"] = (
+        ("time", "craft", "axis"),
+        ys[:, :, 3:],
+        {"units": "m/s", "long_name": f"craft velocity relative to the rotating {frame}"},
+    )
+    ds["charge"] = (("time", "craft"), q, {"units": "C", "long_name": "craft charge"})
+    ds.attrs["gravity"] = scenario.formation.gravity
+    return ds
+
+
 def simulate(scenario: Scenario, law=None) -> xr.Dataset:
     """Run ``scenario`` and return its results as an xarray Dataset (see `to_dataset`)."""
+    if scenario.formation.model == "cartesian":
+        return simulate_cartesian(scenario, law)
     loop = closed_loop(scenario, law)
     ts = jnp.asarray(output_times(scenario.duration_h * 3600.0, scenario.output_dt_s))
     x0 = jnp.asarray(scenario.initial.as_list())
@@ -293,11 +453,16 @@ def to_dataset(scenario, ts, ys, u, forces, realizable, q) -> xr.Dataset:
             {"units": "C", "long_name": f"charge of craft {i + 1}, NaN if not realizable"},
         )
     ds = xr.Dataset(data, coords={"time": ("time", ts, {"units": "s"})})
-    ds.attrs.update(
+    ds.attrs.update(run_attributes(scenario))
+    return ds
+
+
+def run_attributes(scenario: Scenario) -> dict[str, str]:
+    """Dataset attributes of every run: scenario name and complete TOML, version, model."""
+    return dict(
         scenario=scenario.name,
         scenario_toml=scenario.to_toml(),
         coulomb_formation_version=__version__,
         model=scenario.formation.model,
         controller=scenario.controller.name,
     )
-    return ds

@@ -84,6 +84,20 @@ def static_state(configuration: Configuration, l12_m: float, l23_m: float) -> np
     return np.array([th, ps, l12_m, l23_m, 0.0, 0.0, 0.0, 0.0])
 
 
+def configuration_of(theta: float, psi: float, tol: float = 1e-9) -> Configuration:
+    """The static configuration with these angles (rad); ValueError if they are not static."""
+    if abs(abs(theta) - np.pi / 2) < tol:
+        return "orbit-normal"
+    if abs(theta) < tol and abs(np.sin(psi)) < tol:
+        return "radial"
+    if abs(theta) < tol and abs(np.cos(psi)) < tol:
+        return "along-track"
+    raise ValueError(
+        f"(theta, psi) = ({theta:g}, {psi:g}) rad is not a static line: radial (0, 0), "
+        "along-track (0, pi/2) or orbit-normal (pi/2, any)"
+    )
+
+
 @dataclass(frozen=True)
 class ProductFamily:
     """u(Q13) = base + Q13 * direction (C^2): every member gives the same length accelerations."""

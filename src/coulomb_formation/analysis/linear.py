@@ -37,7 +37,12 @@ import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike
 
+from coulomb_formation.analysis.equilibrium import Equilibrium, configuration_of, equilibrium
 from coulomb_formation.models import cartesian, collinear
+from coulomb_formation.models.conversions import (
+    cartesian_params_from_collinear,
+    reduced_to_cartesian,
+)
 
 
 @dataclass(frozen=True)
@@ -202,3 +207,47 @@ def cartesian_modes(
     masses = np.asarray(params.masses_kg, dtype=float)
     basis, names = mode_basis(y_eq[:, :3], masses)
     return _modes(a, disp, masses, basis, names, float(np.asarray(params.mean_motion)), tol)
+
+
+@dataclass(frozen=True)
+class ModeAnalysis:
+    """Both models linearised at one static equilibrium (charges of `equilibrium` held)."""
+
+    equilibrium: Equilibrium
+    reduced: list[Mode]
+    cartesian: list[Mode]  # empty when the products are not realizable (no charges exist)
+    gravity: str
+
+    def as_dict(self) -> dict:
+        return {
+            "reduced": [m.as_dict() for m in self.reduced],
+            "cartesian": [m.as_dict() for m in self.cartesian],
+            "gravity": self.gravity,
+            "equilibrium": self.equilibrium.as_dict(),
+        }
+
+
+def scenario_modes(scenario, Q13: float | None = None) -> ModeAnalysis:
+    """Modes at a scenario's [target] (a static line), with the equilibrium member of the given
+    Q13 (C^2) or the min-max-charge member; the truth model has three craft of formation.mass_kg
+    and the scenario's gravity option."""
+    from coulomb_formation.simulate import model_params
+
+    params = model_params(scenario)
+    tgt = scenario.target
+    config = configuration_of(tgt.theta, tgt.psi)
+    eq = equilibrium(
+        tgt.l12,
+        tgt.l23,
+        params,
+        configuration=config,
+        Q13=Q13,
+        radius_m=scenario.formation.radius_m,
+    )
+    red = reduced_modes(eq.state, eq.products, params)
+    cart: list[Mode] = []
+    gravity = scenario.formation.gravity
+    if eq.realizable:
+        cp = cartesian_params_from_collinear(params, scenario.formation.radius_m, gravity)
+        cart = cartesian_modes(reduced_to_cartesian(jnp.asarray(eq.state)), eq.charges, cp)
+    return ModeAnalysis(eq, red, cart, gravity)

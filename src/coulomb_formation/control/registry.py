@@ -15,6 +15,11 @@ settings (the keys of the scenario's ``[controller]`` table besides ``name``)::
 
 The law is traced by JAX (use jax.numpy, no Python branching on values), so the whole closed loop
 compiles to one XLA program and batches with vmap.
+
+A law registered with ``output="charges"`` returns the craft charges q (N,) in C instead of the
+products; the simulation converts between the two as the model needs (products q_i q_j for the
+reduced model, `control.allocation.charges_from_products` for a products law on the Cartesian
+truth model).
 """
 
 from collections.abc import Callable

@@ -79,6 +79,18 @@ def middle_craft_offset(y: Array) -> Array:
     return jnp.linalg.norm(d - jnp.dot(d, b) * b)
 
 
+def length_accelerations_to_craft(y: Array, d: Array) -> Array:
+    """Craft accelerations (3, 3) in m/s^2 that change l12, l23 by (d[2], d[3]) m/s^2.
+
+    The reduced model's disturbance d = (d_theta, d_psi, d_l12, d_l23) acts along the line; the
+    same pattern as the positions (`craft_positions` with the lengths replaced by d[2], d[3])
+    gives l12'' += d[2], l23'' += d[3] and leaves the centre of mass alone (equal masses). The
+    angle rows d[0], d[1] are not mapped (they are zero for the built-in disturbances).
+    """
+    th, ps = _configuration(y[:, :3])[:2]
+    return craft_positions(jnp.stack([th, ps, d[2], d[3]]))
+
+
 def cartesian_params_from_collinear(
     params: CollinearParams,
     radius_m: ArrayLike = 1.0,
