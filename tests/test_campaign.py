@@ -211,3 +211,35 @@ def test_cli_montecarlo_non_tty_is_quiet(tmp_path, runner, local_store, scenario
     xr.testing.assert_identical(open_campaign(out).load(), local_store[1])
     again = runner.invoke(app, args)
     assert again.exit_code != 0 and "--resume" in str(again.exception)
+
+
+def test_campaign_report_tables_and_figures(tmp_path, runner, local_store):
+    from coulomb_formation.campaign_report import campaign_statistics
+    from coulomb_formation.cli import app
+
+    path, ds = local_store
+    out = tmp_path / "report"
+    result = runner.invoke(app, ["campaign-report", str(path), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    for name in ("summary.md", "summary.csv", "runs.csv", "envelopes.png", "distributions.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert "Success rate" in (out / "summary.md").read_text()
+    assert len((out / "runs.csv").read_text().splitlines()) == RUNS + 1
+    # After 30 min the lengths are within 1 m but not 1 mm: success depends on the tolerance.
+    _, per_run, strict = campaign_statistics(ds, length_tol_m=1e-3, angle_tol_rad=0.5)
+    _, _, loose = campaign_statistics(ds, length_tol_m=1.0, angle_tol_rad=0.5)
+    last = ds.isel(time=-1)
+    expected = np.mean(
+        (np.abs(last["l12"].values - 40.0) <= 1e-3)
+        & (np.abs(last["l23"].values - 30.0) <= 1e-3)
+        & (np.abs(last["theta"].values) <= 0.5)
+        & (np.abs(last["psi"].values) <= 0.5)
+    )
+    assert strict == expected
+    assert loose == 1.0
+    # Peak charge and potential: |q| from the store, V = q / (4 pi eps0 R) in vacuum (R = 1 m).
+    peak_q = np.nanmax(np.abs(np.stack([ds[f"q{i}"].values for i in (1, 2, 3)])), axis=(0, 2))
+    np.testing.assert_allclose(per_run["peak_charge_C"], peak_q)
+    np.testing.assert_allclose(per_run["peak_potential_V"], peak_q * 8.9875517923e9, rtol=1e-9)
+    # The settling time with loose tolerances is at or before the last sample.
+    assert np.all(per_run["length_settling_time_s"] <= ds["time"].values[-1])

@@ -63,7 +63,7 @@ from coulomb_formation.scenario import (
     split_key,
     validate_scenario,
 )
-from coulomb_formation.simulate import closed_loop, output_times, outputs, solve, to_dataset
+from coulomb_formation.simulate import closed_loop, integrate, output_times, outputs, to_dataset
 
 FIXED_METHODS = {
     "bosh3": diffrax.Bosh3,
@@ -171,6 +171,11 @@ class Plan:
         self.dt_s: float | None = None
         self.segments: tuple[tuple[int, ...], ...] = ()
         if cfg.integrator == "fixed":
+            if scenario.controller.sample_s:
+                raise ScenarioError(
+                    "controller.sample_s: a sampled controller needs campaign.integrator = "
+                    '"adaptive" (the fixed grid integrates the continuous law)'
+                )
             self.dt_s = cfg.dt_s if cfg.dt_s is not None else self._stable_step()
             self.segments = fixed_grid(self.ts, cfg.start_s, cfg.start_dt_s, self.dt_s)
 
@@ -353,7 +358,6 @@ def _first_failure(ts, ys):
 
 def _make_batch_fn(plan: Plan):
     ts = jnp.asarray(plan.ts)
-    cfg = plan.scenario.solver
     method = plan.scenario.campaign.method
     static, treedef = plan.static, plan.treedef
 
@@ -364,7 +368,7 @@ def _make_batch_fn(plan: Plan):
             code = jnp.asarray(0)
             steps = jnp.asarray(sum(n * k for _, n, k in plan.segments))
         else:
-            ys, code, steps = solve(loop, x0, ts, cfg.method, cfg.rtol, cfg.atol, cfg.max_steps)
+            ys, code, steps = integrate(loop, x0, ts, plan.scenario)
         first, kind = _first_failure(ts, ys)
         valid = jnp.arange(ts.shape[0]) < first
         ys = jnp.where(valid[:, None], ys, jnp.nan)
@@ -590,11 +594,25 @@ def run_campaign(
             on_batch(Progress(batch, runs_done, runs, time.perf_counter() - start))
 
     if scheduler is None:
-        for b in todo:
-            finished(b, compute_batch(toml, seed, plan.batch_size, b))
+        _run_here(todo, lambda b: compute_batch(toml, seed, plan.batch_size, b), finished)
     else:
         _run_distributed(scheduler, toml, seed, plan.batch_size, todo, finished)
     return path
+
+
+def _run_here(todo, compute, finished) -> None:
+    """Compute batch b+1 while batch b is written (one writer thread keeps the order)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1) as writer:
+        pending = None
+        for b in todo:
+            res = compute(b)
+            if pending is not None:
+                pending.result()
+            pending = writer.submit(finished, b, res)
+        if pending is not None:
+            pending.result()
 
 
 def _run_distributed(scheduler, toml: str, seed: int, batch_size: int, todo, finished) -> None:

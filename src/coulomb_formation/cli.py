@@ -180,6 +180,42 @@ def montecarlo(
     typer.echo(f"{runs} runs ({failed} failed) in {store} ({wall:.1f} s, {runs / wall:.1f} runs/s)")
 
 
+@app.command("campaign-report")
+def campaign_report(
+    store: Annotated[Path, typer.Argument(help="zarr store written by coulomb montecarlo")],
+    out: Annotated[Path | None, typer.Option(help="output folder (default STORE-report)")] = None,
+    radius_m: Annotated[
+        float | None,
+        typer.Option(help="sphere radius for potentials, m (default: formation.radius_m)"),
+    ] = None,
+    length_tol_m: Annotated[
+        float | None, typer.Option(help="success tolerance on l12, l23 (default campaign.)")
+    ] = None,
+    angle_tol_rad: Annotated[
+        float | None, typer.Option(help="success tolerance on theta, psi (default campaign.)")
+    ] = None,
+) -> None:
+    """Success rate, settling times, peak charges/potentials, final errors and percentile
+    envelopes of a campaign: summary.md, summary.csv, runs.csv and PNG figures."""
+    from coulomb_formation.campaign import CampaignError
+    from coulomb_formation.campaign_report import campaign_report as report
+
+    folder = (
+        out if out is not None else store.with_name(store.name.removesuffix(".zarr") + "-report")
+    )
+    try:
+        rep = report(store, folder, radius_m, length_tol_m, angle_tol_rad)
+    except CampaignError as exc:
+        raise UserError(str(exc)) from None
+    table = Table(title=f"{store}: {rep.n_ok} ok, {rep.n_failed} failed, {rep.n_pending} pending")
+    for col in ("statistic", "unit", "p5", "median", "p95", "max"):
+        table.add_column(col, justify="left" if col in ("statistic", "unit") else "right")
+    for name, unit, *values in rep.summary:
+        table.add_row(name, unit, *(f"{v:.4g}" for v in values))
+    console.print(table)
+    console.print(f"success rate {100 * rep.success_rate:.1f} %; report in [bold]{folder}[/bold]")
+
+
 def _campaign_progress(total: int):
     """A rich progress bar (runs, runs/s, ETA) on a terminal; nothing otherwise."""
     import contextlib

@@ -1,0 +1,246 @@
+"""Statistics of a Monte Carlo campaign store (`coulomb campaign-report STORE`).
+
+Definitions (all from the store and the scenario TOML it carries):
+
+* error e_k(t) = |x_k(t) - x_k,d| for k = theta, psi (rad) and l12, l23 (m), x_d = [target].
+* success: the run finished (status "ok") and at the final time both length errors are at most
+  ``length_tol_m`` and both angle errors at most ``angle_tol_rad`` (scenario ``[campaign]``,
+  or the CLI options).
+* settling time: the first output time after which all four errors stay within those
+  tolerances to the end (NaN if never); ``length_settling_time_s`` uses the two lengths only.
+* peak charge: max over time and craft of |q_i| (C); peak potential: the potential of a sphere of
+  radius R carrying it, V = q / (4 pi eps0 R (1 + R/lambda)) (physics/coulomb.py), with R =
+  formation.radius_m of the scenario unless given.
+* envelopes: 5, 25, 50, 75, 95 % percentiles over the successful-or-not finished runs at each
+  output time.
+
+Writes ``summary.md``, ``summary.csv`` (one row per statistic), ``runs.csv`` (one row per run),
+``envelopes.png`` and ``distributions.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from coulomb_formation.physics.coulomb import sphere_potential
+from coulomb_formation.scenario import Scenario, validate_scenario
+
+PERCENTILES = (5, 25, 50, 75, 95)
+COORDS = (("theta", "rad"), ("psi", "rad"), ("l12", "m"), ("l23", "m"))
+
+
+@dataclass
+class CampaignReport:
+    per_run: dict[str, np.ndarray]
+    summary: list[tuple[str, str, float, float, float, float]]  # name, unit, p5, p50, p95, max
+    success_rate: float
+    n_ok: int
+    n_failed: int
+    n_pending: int
+    files: list[Path]
+
+
+def _settling_time(time_s: np.ndarray, within: np.ndarray) -> np.ndarray:
+    """First time from which ``within`` (run, time) holds to the end; NaN where it never does."""
+    outside = ~within
+    any_out = outside.any(axis=1)
+    last_out = np.where(any_out, within.shape[1] - 1 - np.argmax(outside[:, ::-1], axis=1), -1)
+    first_in = last_out + 1
+    return np.where(
+        first_in < within.shape[1], time_s[np.minimum(first_in, len(time_s) - 1)], np.nan
+    )
+
+
+def campaign_statistics(
+    ds: xr.Dataset,
+    radius_m: float | None = None,
+    length_tol_m: float | None = None,
+    angle_tol_rad: float | None = None,
+) -> tuple[Scenario, dict[str, np.ndarray], float]:
+    """Per-run statistics (see the module docstring) and the success rate over all N runs."""
+    sc = validate_scenario(tomllib.loads(ds.attrs["scenario_toml"]))
+    length_tol = length_tol_m if length_tol_m is not None else sc.campaign.length_tol_m
+    angle_tol = angle_tol_rad if angle_tol_rad is not None else sc.campaign.angle_tol_rad
+    radius = radius_m if radius_m is not None else sc.formation.radius_m
+    target = dict(zip(("theta", "psi", "l12", "l23"), sc.target.as_list(), strict=True))
+    time_s = ds["time"].values
+    status = np.array(ds["status"].values.tolist(), dtype=object)
+    ok = status == "ok"
+    errs = {k: np.abs(ds[k].values - target[k]) for k, _ in COORDS}
+    tol = {"theta": angle_tol, "psi": angle_tol, "l12": length_tol, "l23": length_tol}
+    within = {k: errs[k] <= tol[k] for k in errs}
+    all_in = within["theta"] & within["psi"] & within["l12"] & within["l23"]
+    len_in = within["l12"] & within["l23"]
+    final_ok = np.array(all_in[:, -1]) & ok
+    q = np.stack([np.abs(ds[f"q{i}"].values) for i in (1, 2, 3)])
+    with np.errstate(all="ignore"):
+        peak_q = np.where(
+            np.isfinite(q).any(axis=(0, 2)),
+            np.nanmax(np.where(np.isfinite(q), q, -1), axis=(0, 2)),
+            np.nan,
+        )
+    peak_v = np.asarray(sphere_potential(peak_q, radius, sc.physics.debye_length_m))
+    per_run = {
+        "run": ds["run"].values,
+        "status": status,
+        "success": final_ok,
+        **{f"final_error_{k}": errs[k][:, -1] for k, _ in COORDS},
+        "settling_time_s": np.where(ok, _settling_time(time_s, all_in), np.nan),
+        "length_settling_time_s": np.where(ok, _settling_time(time_s, len_in), np.nan),
+        "peak_charge_C": np.where(ok, peak_q, np.nan),
+        "peak_potential_V": np.where(ok, peak_v, np.nan),
+        "realizable_fraction": ds["realizable"].values.mean(axis=1),
+    }
+    for key in ds.attrs.get("dispersed_keys", []):
+        per_run[key] = ds[key].values
+    return sc, per_run, float(final_ok.mean())
+
+
+def envelopes(ds: xr.Dataset) -> dict[str, np.ndarray]:
+    """Percentiles (len(PERCENTILES), time) over the finished runs of theta, psi, l12, l23."""
+    ok = np.array(ds["status"].values.tolist(), dtype=object) == "ok"
+    out = {}
+    for k, _ in COORDS:
+        values = ds[k].values[ok]
+        out[k] = (
+            np.nanpercentile(values, PERCENTILES, axis=0)
+            if values.size
+            else np.full((len(PERCENTILES), ds.sizes["time"]), np.nan)
+        )
+    return out
+
+
+def campaign_report(
+    store: str | Path,
+    out: str | Path,
+    radius_m: float | None = None,
+    length_tol_m: float | None = None,
+    angle_tol_rad: float | None = None,
+) -> CampaignReport:
+    """Statistics, tables and figures of the campaign in ``store``, written to ``out``."""
+    from coulomb_formation.campaign import open_campaign
+
+    ds = open_campaign(store).load()
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    sc, per_run, rate = campaign_statistics(ds, radius_m, length_tol_m, angle_tol_rad)
+    status = per_run["status"]
+    summary = []
+    units = {"settling_time_s": "s", "length_settling_time_s": "s", "peak_charge_C": "C",
+             "peak_potential_V": "V", "realizable_fraction": "1"} | {
+                 f"final_error_{k}": u for k, u in COORDS}  # fmt: skip
+    for name, unit in units.items():
+        v = per_run[name][np.isfinite(per_run[name])]
+        stats = (
+            (np.percentile(v, [5, 50, 95]).tolist() + [float(v.max())]) if v.size else [np.nan] * 4
+        )
+        summary.append((name, unit, *stats))
+    files = [folder / "summary.md", folder / "summary.csv", folder / "runs.csv"]
+    _write_tables(files, per_run, summary, rate, ds, sc)
+    files += _figures(folder, ds, per_run)
+    return CampaignReport(
+        per_run=per_run,
+        summary=summary,
+        success_rate=rate,
+        n_ok=int((status == "ok").sum()),
+        n_failed=int((status == "failed").sum()),
+        n_pending=int((status == "pending").sum()),
+        files=files,
+    )
+
+
+def _write_tables(files, per_run, summary, rate, ds, sc) -> None:
+    md, summary_csv, runs_csv = files
+    status = per_run["status"]
+    never = int(np.isnan(per_run["settling_time_s"][status == "ok"]).sum())
+    lines = [
+        f"# Campaign report: {ds.attrs.get('scenario')} ({ds.sizes['run']} runs, seed "
+        f"{ds.attrs.get('seed')})",
+        "",
+        f"Dispersed: {', '.join(ds.attrs.get('dispersed_keys', []))}. Runs ok "
+        f"{int((status == 'ok').sum())}, failed {int((status == 'failed').sum())}, pending "
+        f"{int((status == 'pending').sum())}.",
+        "",
+        f"**Success rate: {100 * rate:.1f} %** (final |l - l_d| <= {sc.campaign.length_tol_m:g} m "
+        f"and |angle - angle_d| <= {sc.campaign.angle_tol_rad:g} rad, unless overridden; "
+        f"{never} finished runs never settle).",
+        "",
+        "| statistic | unit | p5 | median | p95 | max |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {n} | {u} | {a:.4g} | {b:.4g} | {c:.4g} | {d:.4g} |" for n, u, a, b, c, d in summary
+    ]
+    lines += [
+        "",
+        "Peak charge and potential are NaN for runs whose commanded products are never "
+        "realizable by real charges (realizable_fraction = 0: Q12 Q13 Q23 < 0 throughout).",
+        "",
+        "Figures: envelopes.png (percentiles over time), distributions.png.",
+        "",
+    ]
+    md.write_text("\n".join(lines))
+    with summary_csv.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["statistic", "unit", "p5", "median", "p95", "max"])
+        w.writerow(["success_rate", "1", "", rate, "", ""])
+        w.writerows(summary)
+    with runs_csv.open("w", newline="") as f:
+        w = csv.writer(f)
+        keys = list(per_run)
+        w.writerow(keys)
+        for i in range(len(per_run["run"])):
+            w.writerow([per_run[k][i] for k in keys])
+
+
+def _figures(folder: Path, ds: xr.Dataset, per_run) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hours = ds["time"].values / 3600.0
+    env = envelopes(ds)
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    for ax, (k, unit) in zip(axes.ravel(), COORDS, strict=True):
+        p = env[k]
+        ax.fill_between(hours, p[0], p[4], alpha=0.25, label="5-95 %")
+        ax.fill_between(hours, p[1], p[3], alpha=0.45, label="25-75 %")
+        ax.plot(hours, p[2], lw=1.2, label="median")
+        ax.set_ylabel(f"{k} ({unit})")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    for ax in axes[1]:
+        ax.set_xlabel("time (h)")
+    fig.suptitle(f"{ds.attrs.get('scenario')}: percentile envelopes over {ds.sizes['run']} runs")
+    fig.tight_layout()
+    env_png = folder / "envelopes.png"
+    fig.savefig(env_png, dpi=120)
+    plt.close(fig)
+
+    panels = [("settling_time_s", 1 / 3600, "settling time (h)"),
+              ("length_settling_time_s", 1 / 3600, "length settling time (h)"),
+              ("peak_charge_C", 1e6, "peak |q| (uC)"),
+              ("peak_potential_V", 1e-3, "peak potential (kV)"),
+              ("final_error_theta", 1.0, "final |theta error| (rad)"),
+              ("final_error_l12", 1.0, "final |l12 error| (m)")]  # fmt: skip
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5))
+    for ax, (k, scale, label) in zip(axes.ravel(), panels, strict=True):
+        v = per_run[k][np.isfinite(per_run[k])] * scale
+        if v.size:
+            ax.hist(v, bins=30)
+        else:
+            ax.text(0.5, 0.5, "none", ha="center", transform=ax.transAxes)
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    dist_png = folder / "distributions.png"
+    fig.savefig(dist_png, dpi=120)
+    plt.close(fig)
+    return [env_png, dist_png]
