@@ -64,9 +64,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike
-from numpy.polynomial import polynomial as P
 
-from coulomb_formation.control.allocation import charges_from_products, is_realizable
+from coulomb_formation.control.allocation import (
+    charges_from_products,
+    is_realizable,
+    min_max_charge_member,
+)
 from coulomb_formation.models import cartesian, collinear
 from coulomb_formation.models.conversions import reduced_to_cartesian
 from coulomb_formation.physics.coulomb import coulomb_force, sphere_potential
@@ -165,44 +168,22 @@ def max_abs_charge(products: ArrayLike) -> np.ndarray:
 
 
 def min_max_charge_Q13(family: ProductFamily) -> float:
-    """Q13 (C^2) of the realizable member with the smallest max_i |q_i| (module docstring)."""
+    """Q13 (C^2) of the realizable member with the smallest max_i |q_i| (module docstring).
+
+    The candidates (crossings and stationary points, in closed form) are those of
+    `control.allocation.min_max_charge_member` with equal limits; the member is parametrised
+    there by u_p + alpha n, here by Q13 (n_13 = 1, u_p,13 = 0, so Q13 = alpha).
+    """
     scale = float(np.max(np.abs(family.base)))
-    scale = scale if scale > 0.0 else 1.0
-    # linear polynomials in t = Q13/scale, coefficients low to high
-    lin = [
-        np.array([family.base[k] / scale, family.direction[k]]) for k in range(3)
-    ]  # Q12, Q13, Q23 (all / scale)
-    cands: list[float] = []
-    # crossings |Q_a| = |Q_b|
-    for a, b in ((0, 1), (0, 2), (1, 2)):
-        for sign in (1.0, -1.0):
-            cands.extend(_real_roots(P.polysub(lin[a], sign * lin[b])))
-    # stationary points of q_i^2 = Q_a Q_b / Q_c: (Q_a Q_b)' Q_c - Q_a Q_b Q_c' = 0
-    for a, b, c in ((0, 1, 2), (0, 2, 1), (1, 2, 0)):
-        num = P.polymul(lin[a], lin[b])
-        cands.extend(
-            _real_roots(
-                P.polysub(P.polymul(P.polyder(num), lin[c]), P.polymul(num, P.polyder(lin[c])))
-            )
-        )
-    for lo, hi in realizable_intervals(family):
-        cands.extend(v / scale for v in (lo, hi) if np.isfinite(v))
-    t = np.array(cands, dtype=float) * scale
-    if t.size == 0:
-        raise ValueError("no realizable member in the family")
-    cost = max_abs_charge(family.at(t))
-    best = int(np.argmin(cost))
-    if not np.isfinite(cost[best]):
+    if scale == 0.0:
+        return 0.0  # only force-free members (along-track): no charge at all is the least
+    alpha = min_max_charge_member(
+        jnp.asarray(family.base / scale), jnp.asarray(family.direction), jnp.ones(3)
+    )
+    q13 = float(alpha) * scale
+    if not np.isfinite(max_abs_charge(family.at(q13))):
         raise ValueError("no realizable member with finite charges in the family")
-    return float(t[best])
-
-
-def _real_roots(coef: np.ndarray) -> list[float]:
-    coef = np.trim_zeros(np.asarray(coef, dtype=float), "b")
-    if coef.size <= 1:
-        return []
-    r = P.polyroots(coef)
-    return [float(v.real) for v in r if abs(v.imag) <= 1e-12 * max(1.0, abs(v))]
+    return q13
 
 
 @dataclass(frozen=True)
