@@ -177,6 +177,15 @@ def test_dispersions_must_be_numeric_model_values():
         load_scenario("paper", ['dispersions."initial.l12"={dist="uniform",low=2,high=1}'])
 
 
+def test_campaigns_refuse_models_they_do_not_batch(tmp_path):
+    sc = load_scenario(
+        "truth-open-loop", ['dispersions."formation.mass_kg"={dist="uniform",low=90,high=110}']
+    )
+    with pytest.raises(ScenarioError, match="formation.model: campaigns batch the collinear"):
+        run_campaign(sc, 2, tmp_path / "cart.zarr")
+    assert not (tmp_path / "cart.zarr").exists()
+
+
 def test_dispersed_model_parameters_reach_every_leaf():
     sc = load_scenario(
         "paper", SHORT + ['dispersions."physics.debye_length_m"={dist="uniform",low=100,high=200}']

@@ -160,6 +160,11 @@ class Plan:
     """Everything that defines a campaign's compiled batch: fixed for the whole campaign."""
 
     def __init__(self, scenario: Scenario, batch_size: int | None = None):
+        if scenario.formation.model != "collinear":
+            raise ScenarioError(
+                f"formation.model: campaigns batch the collinear model only, not "
+                f"{scenario.formation.model!r} (the Cartesian truth model is not batched yet)"
+            )
         self.scenario = scenario
         self.batch_size = int(batch_size or scenario.campaign.batch_size)
         self.keys = list(scenario.dispersions)
