@@ -56,7 +56,8 @@ def brute_force_min_max(g, b, n_grid=200_001):
 
 @pytest.fixture(scope="module")
 def allocate():
-    return jax.jit(allocate_charges)
+    """The unconstrained min-max allocation (no tension preference), as the scan computes."""
+    return jax.jit(lambda g, b, q_max: allocate_charges(g, b, q_max, False))
 
 
 def test_static_equilibrium_charges(allocate):
@@ -105,3 +106,38 @@ def test_sphere_charge_limit():
     assert float(sphere_charge_limit(2.0, 40e3)) == pytest.approx(Q_MAX, rel=1e-12)
     shielded = float(sphere_charge_limit(2.0, 40e3, 200.0))
     assert shielded == pytest.approx(Q_MAX * (1 + 2.0 / 200.0), rel=1e-12)
+
+
+def test_tension_preferred_and_stiffness_floor_held():
+    """An inward demand (holding against the gravity gradient) is met with the middle craft
+    pulled by both ends and at least the requested transverse stiffness, when affordable."""
+    from coulomb_formation.control.allocation import is_tension, middle_stiffness_row
+
+    g = g_lengths(40.0, 30.0)
+    b = -3 * GEO_MEAN_MOTION**2 * np.array([40.0, 30.0]) - 1e-6
+    row = middle_stiffness_row(40.0, 30.0, COULOMB_CONSTANT_CODATA, 100.0, jnp.inf)
+    # independent: c . u = -(k/m) (Q12 / l12^3 + Q23 / l23^3)
+    u_test = jnp.array([-1e-11, 2e-11, -3e-11])
+    k = COULOMB_CONSTANT_CODATA / 100.0
+    assert float(row @ u_test) == pytest.approx(k * (1e-11 / 40**3 + 3e-11 / 30**3), rel=1e-12)
+    least = (3.0 * GEO_MEAN_MOTION) ** 2
+    a = allocate_charges(jnp.asarray(g), jnp.asarray(b), Q_MAX, True, row, least)
+    u = np.asarray(a.products)
+    assert bool(is_tension(jnp.asarray(u)))
+    assert float(row @ u) >= least * (1 - 1e-9)
+    np.testing.assert_allclose(g @ u, b, rtol=1e-8)
+
+
+def test_outward_demand_in_tension_costs_more_than_the_limit():
+    """Pushing both lengths out by 1e-6 m/s^2 at 40/30 m: the cheapest members repel the middle
+    craft; keeping it in tension needs more than a 2 m / 40 kV sphere holds (J > 1)."""
+    from coulomb_formation.control.allocation import is_tension
+
+    g = g_lengths(40.0, 30.0)
+    b = np.array([1e-6, 1e-6])
+    free = allocate_charges(jnp.asarray(g), jnp.asarray(b), Q_MAX, False)
+    assert not bool(is_tension(free.products))
+    assert float(free.fraction) == 1.0
+    held = allocate_charges(jnp.asarray(g), jnp.asarray(b), 10 * Q_MAX, True)
+    assert bool(is_tension(held.products))
+    assert np.abs(np.asarray(held.charges)).max() > Q_MAX

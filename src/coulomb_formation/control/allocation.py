@@ -104,7 +104,19 @@ def _quadratic_roots(a, b, c):
     return jnp.stack([r1, r2])
 
 
-def min_max_charge_member(u_p, n, q_max):
+def is_tension(u):
+    """True where the middle craft is pulled toward both ends: Q12 < 0, Q23 < 0 (so Q13 > 0).
+
+    Only then is the collinear line transversally stable on the truth model: a middle charge
+    repelled by both ends is pushed off the line (Earnshaw), pulled by both it is held like a bead
+    on a string (docs/formation-keeping.md, "Middle craft").
+    """
+    return (u[..., 0] < 0) & (u[..., 2] < 0) & (u[..., 1] > 0)
+
+
+def min_max_charge_member(
+    u_p, n, q_max, prefer_tension=True, stiffness_row=None, min_stiffness=0.0
+):
     """alpha of the realizable member of u_p + alpha n whose largest |q_i| / q_max_i is smallest.
 
     J(alpha) = max_i q_i(alpha)^2 / q_max_i^2 tends to infinity at both ends of every realizable
@@ -114,6 +126,11 @@ def min_max_charge_member(u_p, n, q_max):
     stationary point of one q_i^2 = u_a u_b / u_c, the roots of
     (n_a n_b n_c) alpha^2 + (2 n_a n_b p_c) alpha + p_c (p_a n_b + n_a p_b) - n_c p_a p_b = 0.
     All twelve candidates are evaluated in closed form; the best realizable one is returned.
+    With ``prefer_tension`` the best among the members with the middle craft in tension
+    (`is_tension`) and, if ``stiffness_row`` c is given, a transverse stiffness c . u of at least
+    ``min_stiffness`` (1/s^2; the boundary c . u = min_stiffness is one more candidate), when
+    that member is within the limits (J <= 1) or no worse than the best of all; else the best
+    of all.
     """
     p = u_p
     cands = []
@@ -130,9 +147,22 @@ def min_max_charge_member(u_p, n, q_max):
                 p[c] * (p[a] * n[b] + n[a] * p[b]) - n[c] * p[a] * p[b],
             )
         )
+    if stiffness_row is not None:
+        slope = stiffness_row @ n
+        cands.append(
+            jnp.where(slope == 0, jnp.nan, (min_stiffness - stiffness_row @ p) / slope)[None]
+        )
     alpha = jnp.concatenate(cands)
-    cost = _normalised_charge_sq(p[None, :] + alpha[:, None] * n[None, :], q_max)
+    u = p[None, :] + alpha[:, None] * n[None, :]
+    cost = _normalised_charge_sq(u, q_max)
     cost = jnp.where(jnp.isnan(alpha), jnp.inf, cost)
+    if prefer_tension:
+        held = is_tension(u)
+        if stiffness_row is not None:
+            held = held & (u @ stiffness_row >= min_stiffness * (1 - 1e-9))
+        tension_cost = jnp.where(held, cost, jnp.inf)
+        affordable = jnp.min(tension_cost) <= jnp.maximum(1.0, jnp.min(cost))
+        cost = jnp.where(affordable, tension_cost, cost)
     return alpha[jnp.argmin(cost)]
 
 
@@ -152,18 +182,36 @@ class Allocation(eqx.Module):
         return self.fraction < 1.0
 
 
-def allocate_charges(g_lengths, b, q_max):
+def middle_stiffness_row(l12, l23, coulomb_constant, mass_kg, debye_length_m):
+    """c with c . (Q12, Q13, Q23) = the middle craft's transverse stiffness (1/s^2), ends held.
+
+    A middle craft offset by y from the line feels -(T12 / l12 + T23 / l23) y / m, with the
+    tensions T = -k_c Q h(l) / l^2 (attraction positive): c = -(k_c/m) (h12/l12^3, 0, h23/l23^3).
+    """
+    from coulomb_formation.physics.coulomb import debye_factor
+
+    k = coulomb_constant / mass_kg
+    h12 = debye_factor(l12, debye_length_m)
+    h23 = debye_factor(l23, debye_length_m)
+    return -k * jnp.stack([h12 / l12**3, jnp.zeros_like(h12), h23 / l23**3])
+
+
+def allocate_charges(
+    g_lengths, b, q_max, prefer_tension=True, stiffness_row=None, min_stiffness=0.0
+):
     """Realizable charges within |q_i| <= q_max_i that give g_l u = b, or the best achievable.
 
     Among all products that give the demanded length accelerations b (the one-parameter family
     of `product_family`), take the realizable member whose largest |q_i| / q_max_i is smallest
-    (`min_max_charge_member`). If even that member exceeds a limit, scale all charges by
-    1/sqrt(J): the products, hence the achieved accelerations, are then the demanded ones times
-    fraction = 1/J < 1, in the demanded direction, with the most-loaded craft at its limit.
+    (`min_max_charge_member`; with ``prefer_tension``, one that keeps the middle craft pulled
+    toward both ends when that is affordable). If even that member exceeds a limit, scale all
+    charges by 1/sqrt(J): the products, hence the achieved accelerations, are then the demanded
+    ones times fraction = 1/J < 1, in the demanded direction, with the most-loaded craft at its
+    limit.
     """
     q_max = jnp.broadcast_to(jnp.asarray(q_max, dtype=float), (3,))
     u_p, n = product_family(g_lengths, b)
-    alpha = min_max_charge_member(u_p, n, q_max)
+    alpha = min_max_charge_member(u_p, n, q_max, prefer_tension, stiffness_row, min_stiffness)
     u = u_p + alpha * n
     j = _normalised_charge_sq(u, q_max)
     q = charges_from_products(u)

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import pydantic
 
-from coulomb_formation.control.allocation import allocate_charges
+from coulomb_formation.control.allocation import allocate_charges, middle_stiffness_row
 from coulomb_formation.control.registry import ControlContext, register_controller
 from coulomb_formation.models.collinear import control_matrix, drift
 
@@ -41,6 +41,11 @@ class LengthLoopSettings(pydantic.BaseModel):
     delta: float = pydantic.Field(default=0.005, gt=0, description="boundary layer, m/s")
     disturbance_known: bool = pydantic.Field(
         default=True, description="feed the disturbance model forward (d_hat = d)"
+    )
+    middle_frequency_min: float = pydantic.Field(
+        default=2.0,
+        ge=0,
+        description="least transverse frequency of the middle craft on its tethers, in units of W",
     )
 
 
@@ -73,7 +78,10 @@ def length_loop_charges(t, x, ctx: ControlContext, l_ref, l_ref_dot):
     d_hat = jnp.where(st["disturbance_known"], ctx.disturbance(t)[2:], 0.0)
     b = a_cmd - drift(x, ctx.params)[2:] - d_hat
     g_lengths = control_matrix(x, ctx.params)[2:]
-    return allocate_charges(g_lengths, b, ctx.charge_limit_C).charges
+    p = ctx.params
+    row = middle_stiffness_row(x[2], x[3], p.coulomb_constant, p.mass_kg, p.debye_length_m)
+    least = (st["middle_frequency_min"] * p.mean_motion) ** 2
+    return allocate_charges(g_lengths, b, ctx.charge_limit_C, True, row, least).charges
 
 
 @register_controller(
