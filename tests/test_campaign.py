@@ -205,6 +205,13 @@ def test_dask_cluster_store_equals_local_store(tmp_path, local_store, scenario):
     xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
 
 
+def test_worker_processes_store_equals_local_store(tmp_path, local_store, scenario):
+    """Batches computed in two spawned processes give the same store, bit for bit."""
+    path = tmp_path / "workers.zarr"
+    run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, workers=2)
+    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+
+
 def test_cli_montecarlo_non_tty_is_quiet(tmp_path, runner, local_store, scenario):
     from coulomb_formation.cli import app
 

@@ -564,10 +564,12 @@ def run_campaign(
     resume: bool = False,
     scheduler: str | None = None,
     on_batch: Callable[[Progress], None] | None = None,
+    workers: int | None = None,
 ) -> Path:
     """Run (or resume) a campaign of ``runs`` dispersed runs into the zarr ``store``.
 
-    ``scheduler``: None runs the batches here, in order; a dask.distributed address
+    ``scheduler``: None runs the batches on this machine: in this process, in order, or with
+    ``workers`` > 1 in that many spawned processes; a dask.distributed address
     (``tcp://host:port``) or a `distributed.Client` sends them to that cluster, and this process
     writes each batch as it comes back. ``on_batch`` is called after each batch is written
     (progress bars; an exception raised there stops the campaign, resumable).
@@ -598,7 +600,10 @@ def run_campaign(
         if on_batch is not None:
             on_batch(Progress(batch, runs_done, runs, time.perf_counter() - start))
 
-    if scheduler is None:
+    if scheduler is None and (workers or 1) > 1 and len(todo) > 1:
+        _run_local_processes(workers or 1, toml, seed, plan.batch_size, todo,
+                             finished)  # fmt: skip
+    elif scheduler is None:
         _run_here(todo, lambda b: compute_batch(toml, seed, plan.batch_size, b), finished)
     else:
         _run_distributed(scheduler, toml, seed, plan.batch_size, todo, finished)
@@ -618,6 +623,32 @@ def _run_here(todo, compute, finished) -> None:
             pending = writer.submit(finished, b, res)
         if pending is not None:
             pending.result()
+
+
+def _run_local_processes(workers: int, toml: str, seed: int, batch_size: int, todo, finished):
+    """Batches in ``workers`` spawned processes (one XLA CPU program each uses one core).
+
+    Each batch is a pure function of (scenario, seed, batch size, index), so the store is the
+    same as with one process; this process writes each batch as it comes back.
+    """
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        queue = list(todo)
+        running: dict[Any, int] = {}
+        try:
+            while queue or running:
+                while queue and len(running) < 2 * workers:
+                    b = queue.pop(0)
+                    running[pool.submit(compute_batch, toml, seed, batch_size, b)] = b
+                ready, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in ready:
+                    finished(running.pop(future), future.result())
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
 
 
 def _run_distributed(scheduler, toml: str, seed: int, batch_size: int, todo, finished) -> None:

@@ -147,6 +147,10 @@ def montecarlo(
         str | None, typer.Option(help="dask.distributed scheduler address, e.g. tcp://host:8786")
     ] = None,
     resume: Annotated[bool, typer.Option(help="continue an interrupted campaign in --out")] = False,
+    workers: Annotated[
+        int | None,
+        typer.Option(help="local worker processes (default 1: this process)", min=1),
+    ] = None,
     set_: SetOption = None,
 ) -> None:
     """Run a Monte Carlo campaign of the scenario's [dispersions] into a zarr store."""
@@ -169,6 +173,7 @@ def montecarlo(
                 resume=resume,
                 scheduler=scheduler,
                 on_batch=on_batch,
+                workers=workers,
             )
     except CampaignError as exc:
         raise UserError(str(exc)) from None
