@@ -152,13 +152,10 @@ def test_failing_runs_are_recorded_and_the_campaign_goes_on(tmp_path):
     path = tmp_path / "fail.zarr"
     run_campaign(sc, 8, path, seed=1, batch_size=BATCH)
     ds = open_campaign(path).load()
-    bad = ds["initial.l23"].values <= 0
+    bad = ds["initial.l23"].values <= 2.0  # at or inside the contact distance 2 R (R = 1 m)
     assert bad.any() and (~bad).any()
     assert list(ds["status"].values[bad]) == ["failed"] * int(bad.sum())
-    assert all(
-        r.startswith("collision: l12 or l23 <= 0 at t = 0 s")
-        for r in ds["failure_reason"].values[bad]
-    )
+    assert all(r == "collision at t = 0 s" for r in ds["failure_reason"].values[bad])
     assert set(ds["status"].values[~bad]) == {"ok"}
     assert np.all(np.isfinite(ds["l23"].values[~bad]))
     assert np.all(np.isnan(ds["l23"].values[bad]))

@@ -55,6 +55,7 @@ import numpy as np
 import xarray as xr
 
 from coulomb_formation import __version__
+from coulomb_formation.faults import FaultKind, fault_margins
 from coulomb_formation.scenario import (
     NormalDispersion,
     Scenario,
@@ -351,14 +352,20 @@ def fixed_grid_solve(loop, x0, ts, segments, method: str):
     return jnp.concatenate(out)
 
 
-def _first_failure(ts, ys):
-    """Index of the first sample with a non-finite state or l12, l23 <= 0 (len(ts) if none)."""
+def _first_failure(loop, ts, ys):
+    """Index of the first sample that is non-finite or outside the run's fault limits
+    (collision, escape, singularity: `faults.fault_margins`), len(ts) if none, and its
+    `FaultKind` code (0 if none). The fixed grid has no events: faults are found at samples."""
     bad_value = ~jnp.all(jnp.isfinite(ys), axis=-1)
-    collided = (ys[:, 2] <= 0) | (ys[:, 3] <= 0)
-    bad = bad_value | collided
+    margins = jax.vmap(lambda y: fault_margins(loop, y))(ys)
+    outside = jnp.any(margins <= 0, axis=-1) & ~bad_value
+    bad = bad_value | outside
     first = jnp.where(jnp.any(bad), jnp.argmax(bad), ys.shape[0])
-    kind = jnp.where(jnp.any(collided & ~bad_value), 2, jnp.where(jnp.any(bad_value), 1, 0))
-    return first, kind
+    at = jnp.minimum(first, ys.shape[0] - 1)
+    kind_at = jnp.where(
+        bad_value[at], FaultKind.NONFINITE, FaultKind.COLLISION + jnp.argmin(margins[at])
+    )
+    return first, jnp.where(jnp.any(bad), kind_at, FaultKind.COMPLETED).astype(jnp.int32)
 
 
 def _make_batch_fn(plan: Plan):
@@ -372,13 +379,16 @@ def _make_batch_fn(plan: Plan):
             ys = fixed_grid_solve(loop, x0, ts, plan.segments, method)
             code = jnp.asarray(0)
             steps = jnp.asarray(sum(n * k for _, n, k in plan.segments))
-        else:
-            ys, code, steps = integrate(loop, x0, ts, plan.scenario)
-        first, kind = _first_failure(ts, ys)
+            first, kind = _first_failure(loop, ts, ys)
+            t_end = ts[jnp.minimum(first, ts.shape[0] - 1)]
+        else:  # the events of `solve` stop each run at its own fault (docs/errors.md)
+            out = integrate(loop, x0, ts, plan.scenario)
+            ys, code, steps, kind, t_end = out.ys, out.result, out.steps, out.status, out.t_end
+            first = jnp.sum(jnp.all(jnp.isfinite(ys), axis=-1))
         valid = jnp.arange(ts.shape[0]) < first
         ys = jnp.where(valid[:, None], ys, jnp.nan)
         u, forces, ok, q = outputs(loop, ts, ys)
-        return ys, u, forces, ok & valid, q, code, steps, first, kind
+        return ys, u, forces, ok & valid, q, code, steps, t_end, kind
 
     return jax.jit(jax.vmap(one))
 
@@ -394,14 +404,15 @@ def plan_for(scenario: Scenario, batch_size: int | None = None) -> tuple[Plan, C
     return _cached(scenario.to_toml(), int(batch_size or scenario.campaign.batch_size))
 
 
-def _reason(kind: int, first: int, code: int, ts: np.ndarray) -> str:
-    if code != 0:
-        return f"solver: {diffrax.RESULTS._index_to_message[code].splitlines()[0]}"  # type: ignore[attr-defined]
-    if kind == 2:
-        return f"collision: l12 or l23 <= 0 at t = {ts[first]:g} s"
-    if kind == 1:
-        return f"non-finite state at t = {ts[first]:g} s"
-    return ""
+def _reason(kind: int, t_end: float, code: int) -> str:
+    """``KIND at t = T s`` (a `FaultKind` label, docs/errors.md), with diffrax's message for a
+    solver failure; "" for a run that completed."""
+    if kind == FaultKind.COMPLETED:
+        return ""
+    text = f"{FaultKind(kind).label} at t = {t_end:g} s"
+    if kind in (FaultKind.MAX_STEPS, FaultKind.DT_MIN, FaultKind.SOLVER_ERROR):
+        text += f" (solver: {diffrax.RESULTS._index_to_message[code].splitlines()[0]})"  # type: ignore[attr-defined]
+    return text
 
 
 def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) -> dict[str, Any]:
@@ -415,11 +426,10 @@ def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) ->
     table = (
         np.stack([values[k] for k in plan.keys], axis=1) if plan.keys else np.zeros((len(runs), 0))
     )
-    ys, u, forces, ok, q, code, steps, first, kind = jax.device_get(fn(plan.batch_inputs(table)))
-    failed = (np.asarray(code) != 0) | (np.asarray(kind) != 0)
+    ys, u, forces, ok, q, code, steps, t_end, kind = jax.device_get(fn(plan.batch_inputs(table)))
+    failed = np.asarray(kind) != FaultKind.COMPLETED
     reasons = [
-        _reason(int(kd), int(f), int(c), plan.ts)
-        for kd, f, c in zip(kind, first, code, strict=True)
+        _reason(int(kd), float(t), int(c)) for kd, t, c in zip(kind, t_end, code, strict=True)
     ]
     return {
         "runs": runs,

@@ -1,6 +1,9 @@
 """The ``coulomb`` command line: a thin layer over the library (no physics here).
 
-User errors (bad scenario, bad argument) print one line ``error: ...`` and exit with code 2.
+Errors (docs/errors.md) print one line ``error: ...`` on stderr, without a traceback, and exit
+with the code of their kind: 2 for bad input (scenario, ``--set``, arguments, usage, an output
+folder that holds results), 3 for a run that stopped at a fault (its results up to the fault are
+written), 130 for Ctrl-C. Every subcommand gets this from `_ReportingGroup`.
 """
 
 from __future__ import annotations
@@ -14,8 +17,38 @@ import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
+from typer.core import TyperGroup
 
-from coulomb_formation.scenario import ScenarioError
+from coulomb_formation.errors import (
+    EXIT_INTERRUPTED,
+    EXIT_RUN_FAULT,
+    EXIT_USER_ERROR,
+    CoulombError,
+    UserError,
+)
+
+console = Console()
+err_console = Console(stderr=True)
+
+__all__ = ["EXIT_RUN_FAULT", "EXIT_USER_ERROR", "UserError", "app", "main"]
+
+
+def report_error(message: str) -> None:
+    """Print ``error: MESSAGE`` on stderr, one line, no markup interpretation of the message."""
+    err_console.print(Text("error: ", style="red") + Text(message), highlight=False, soft_wrap=True)
+
+
+class _ReportingGroup(TyperGroup):
+    """Runs every subcommand so that a `CoulombError` ends it with one line and its exit code."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except CoulombError as exc:
+            report_error(str(exc))
+            raise typer.Exit(exc.exit_code) from None
+
 
 app = typer.Typer(
     name="coulomb",
@@ -23,15 +56,8 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    cls=_ReportingGroup,
 )
-console = Console()
-err_console = Console(stderr=True)
-
-EXIT_USER_ERROR = 2
-
-
-class UserError(Exception):
-    """An error in the user's input: reported in one line, exit code 2."""
 
 
 SetOption = Annotated[
@@ -46,27 +72,44 @@ def run(
     out: Annotated[Path | None, typer.Option(help="output folder (default runs/NAME)")] = None,
     set_: SetOption = None,
     figures: Annotated[bool, typer.Option(help="write the figures")] = True,
+    force: Annotated[
+        bool, typer.Option("--force", help="overwrite the results already in the output folder")
+    ] = False,
 ) -> None:
-    """Simulate a scenario; write result.nc, summary.json and figures/."""
-    from coulomb_formation.results import write_run
+    """Simulate a scenario; write result.nc, summary.json and figures/.
+
+    A run that stops at a fault (collision, escape, singularity, NaN, solver or controller
+    failure) writes its results up to the fault and exits with code 3.
+    """
+    from coulomb_formation.errors import RunFault
+    from coulomb_formation.results import check_output_folder, write_run
     from coulomb_formation.scenario import load_scenario
     from coulomb_formation.simulate import simulate
 
     start = time.perf_counter()
     sc = load_scenario(scenario, set_ or [])
     folder = out if out is not None else Path("runs") / sc.name
+    check_output_folder(folder, force)
+    fault = None
     with console.status(f"simulating {sc.name} ({sc.duration_h:g} h)..."):
-        ds = simulate(sc)
+        try:
+            ds = simulate(sc)
+        except RunFault as exc:
+            fault, ds = exc, exc.dataset
     ds.attrs["wall_time_s"] = time.perf_counter() - start
-    info = write_run(ds, folder, figures=figures)
+    info = write_run(ds, folder, figures=figures, force=force)
     _print_summary(info)
     console.print(f"results in [bold]{folder}[/bold]")
+    if fault is not None:
+        report_error(f"run stopped: {fault} (results up to t = {fault.fault.time_s:g} s written)")
+        raise typer.Exit(EXIT_RUN_FAULT)
 
 
 def _print_summary(info: dict) -> None:
     table = Table(title=f"{info['scenario']} — {info['controller']} on the {info['model']} model")
     table.add_column("quantity")
-    table.add_column(f"final (t = {info['duration_s'] / 3600:g} h)", justify="right")
+    ended = "final" if info.get("status", "completed") == "completed" else info["status"]
+    table.add_column(f"{ended} (t = {info['duration_s'] / 3600:g} h)", justify="right")
     table.add_column("peak |.|", justify="right")
     units = {"theta": "rad", "psi": "rad", "l12": "m", "l23": "m"}
     for key, value in info["final"].items():
@@ -465,21 +508,28 @@ def _print_modes(title: str, modes) -> None:
 
 
 def main() -> None:
-    """Entry point of the ``coulomb`` console script."""
+    """Entry point of the ``coulomb`` console script: exit codes as in docs/errors.md."""
     try:
-        app(standalone_mode=False)
-    except (ScenarioError, UserError) as exc:
-        err_console.print(f"[red]error:[/red] {exc}", highlight=False)
-        sys.exit(EXIT_USER_ERROR)
+        code = app(standalone_mode=False)
+    except CoulombError as exc:  # raised outside a subcommand (the group catches the rest)
+        report_error(str(exc))
+        sys.exit(exc.exit_code)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
-    except typer.Abort:
-        err_console.print("aborted")
-        sys.exit(130)
-    except Exception as exc:  # click usage errors
-        import click
+    except (typer.Abort, KeyboardInterrupt):
+        report_error("interrupted")
+        sys.exit(EXIT_INTERRUPTED)
+    except typer.TyperException as exc:  # click's usage errors (bad option, missing argument)
+        report_error(_usage_message(exc))
+        sys.exit(getattr(exc, "exit_code", EXIT_USER_ERROR) or EXIT_USER_ERROR)
+    if code == EXIT_INTERRUPTED:
+        report_error("interrupted")
+    sys.exit(code if isinstance(code, int) else 0)
 
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(EXIT_USER_ERROR)
-        raise
+
+def _usage_message(exc: Exception) -> str:
+    """Click's message for a usage error, with the command to ask for help (one line)."""
+    message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+    ctx = getattr(exc, "ctx", None)
+    hint = f" (try '{ctx.command_path} --help')" if ctx is not None else ""
+    return " ".join(message.split()) + hint

@@ -1,15 +1,30 @@
-"""Writing a run's results: result.nc (NetCDF, h5netcdf), summary.json and figures."""
+"""Writing a run's results: result.nc (NetCDF, h5netcdf), summary.json and figures.
+
+A run folder is written all or nothing: every file goes into a hidden staging folder inside it
+first, and only a complete set is moved into place, with Ctrl-C held back during those few
+renames (`write_run`). A folder that already holds results is not overwritten unless asked
+(``force``; ``coulomb run --force``).
+"""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
+import signal
 import tempfile
+import threading
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import xarray as xr
+
+from coulomb_formation.errors import OutputExistsError, UserError
+
+#: What a run writes into its folder; any of them present means the folder holds results.
+RESULT_NAMES = ("result.nc", "summary.json", "figures")
 
 FINAL_KEYS = ("theta", "psi", "l12", "l23", "Q12", "Q13", "Q23")
 PEAK_KEYS = ("theta", "psi", "Q12", "Q13", "Q23", "F12", "F13", "F23", "q1", "q2", "q3")
@@ -41,8 +56,20 @@ def summary(ds: xr.Dataset) -> dict[str, Any]:
         "wall_time_s": ds.attrs.get("wall_time_s"),
         "solver_steps": ds.attrs.get("solver_steps"),
         "version": ds.attrs.get("coulomb_formation_version"),
+        "status": ds.attrs.get("status", "completed"),
+        "fault": _fault_record(ds),
     }
     return out
+
+
+def _fault_record(ds: xr.Dataset) -> dict[str, Any] | None:
+    """The ``fault_*`` attributes (simulate.record_fault) as a dict: kind, time_s, message, ..."""
+    record = {
+        k.removeprefix("fault_"): v.tolist() if isinstance(v, np.ndarray | np.generic) else v
+        for k, v in ds.attrs.items()
+        if k.startswith("fault_")
+    }
+    return record or None
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -51,10 +78,17 @@ def _atomic_write(path: Path, write) -> None:
     os.close(fd)
     try:
         write(Path(tmp))
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; a result is not
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def write_dataset(ds: xr.Dataset, path: Path) -> None:
@@ -71,14 +105,80 @@ def write_json(data: dict, path: Path) -> None:
     _atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2) + "\n"))
 
 
-def write_run(ds: xr.Dataset, folder: Path, figures: bool = True) -> dict[str, Any]:
-    """result.nc, summary.json and figures/ in ``folder``; returns the summary."""
+def existing_results(folder: Path) -> list[str]:
+    """The names of `RESULT_NAMES` already in ``folder`` (none if it does not exist)."""
+    return [name for name in RESULT_NAMES if (Path(folder) / name).exists()]
+
+
+def check_output_folder(folder: Path, force: bool = False) -> None:
+    """UserError if ``folder`` cannot take a run's results: it is a file, or it holds results
+    and ``force`` is false (OutputExistsError). Call it before a run to fail early."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"output folder {folder} is a file")
+    found = existing_results(folder)
+    if found and not force:
+        raise OutputExistsError(
+            f"output folder {folder} already holds results ({', '.join(found)}); "
+            "use --force to overwrite them or --out to choose another folder"
+        )
+
+
+@contextlib.contextmanager
+def _interrupts_held():
+    """Hold SIGINT (Ctrl-C) back until the block is done, then raise KeyboardInterrupt."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if received:
+            raise KeyboardInterrupt
+
+
+def _commit(stage: Path, folder: Path) -> None:
+    """Replace the results in ``folder`` by those in ``stage``: old ones out, new ones in.
+
+    Runs with Ctrl-C held: either the old set or the new one is in place, never a mix (a name
+    the new run does not write, such as figures/ after --no-figures, is removed).
+    """
+    trash = Path(tempfile.mkdtemp(dir=folder, prefix=".replaced-"))
+    try:
+        with _interrupts_held():
+            for name in RESULT_NAMES:
+                if (folder / name).exists():
+                    os.replace(folder / name, trash / name)
+            for name in RESULT_NAMES:
+                if (stage / name).exists():
+                    os.replace(stage / name, folder / name)
+    finally:
+        shutil.rmtree(trash, ignore_errors=True)
+
+
+def write_run(
+    ds: xr.Dataset, folder: Path, figures: bool = True, force: bool = False
+) -> dict[str, Any]:
+    """result.nc, summary.json and figures/ in ``folder``, all or nothing; returns the summary.
+
+    OutputExistsError if ``folder`` already holds results and not ``force``.
+    """
     from coulomb_formation.plots import paper_figures
 
+    folder = Path(folder)
+    check_output_folder(folder, force)
     folder.mkdir(parents=True, exist_ok=True)
-    write_dataset(ds, folder / "result.nc")
-    info = summary(ds)
-    write_json(info, folder / "summary.json")
-    if figures and "l12" in ds:  # the paper's figures need the reduced states (three craft)
-        paper_figures(ds, folder / "figures")
+    stage = Path(tempfile.mkdtemp(dir=folder, prefix=".staging-"))
+    try:
+        write_dataset(ds, stage / "result.nc")
+        info = summary(ds)
+        write_json(info, stage / "summary.json")
+        if figures and "l12" in ds:  # the paper's figures need the reduced states (three craft)
+            paper_figures(ds, stage / "figures")
+        _commit(stage, folder)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
     return info

@@ -1,7 +1,11 @@
 """Scenario files: schema, loading, ``--set`` overrides and the built-in scenarios.
 
 A scenario is a TOML document validated by the pydantic models below; unknown keys are errors.
-Every validation failure is raised as `ScenarioError`, whose message names the dotted key path.
+Every validation failure is raised as `ScenarioError` (exit code 2 in the CLI), one line whose
+message names the dotted key path and the rule broken (docs/errors.md): unknown keys with the
+closest known key of that table, wrong types (values are strict: ``"3"`` is not a number), values
+that are not physical (non-positive masses, lengths, durations; NaN or inf where not meaningful),
+and settings that contradict each other (``Scenario._consistent``).
 
     >>> from coulomb_formation.scenario import load_scenario
     >>> sc = load_scenario("paper", overrides=["controller.disturbance_known=false"])
@@ -9,8 +13,12 @@ Every validation failure is raised as `ScenarioError`, whose message names the d
 
 from __future__ import annotations
 
+import itertools
 import math
+import re
 import tomllib
+import types
+import typing
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -20,14 +28,15 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field
 
 from coulomb_formation.constants import COULOMB_CONSTANT_CODATA, GEO_MEAN_MOTION, MU_EARTH
+from coulomb_formation.errors import UserError, did_you_mean, unknown_name
 
 
-class ScenarioError(ValueError):
+class ScenarioError(UserError, ValueError):
     """A scenario (file, built-in name or override) that cannot be used; the message says why."""
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, strict=True)
 
 
 PositiveFinite = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -163,6 +172,32 @@ class Solver(_Section):
     rtol: PositiveFinite = 1e-9
     atol: PositiveFinite = 1e-12
     max_steps: Annotated[int, Field(gt=0)] = 200_000
+    min_step_s: PositiveFinite = Field(
+        1e-6, description="a step size below this ends the run as a fault (dt_min), s"
+    )
+
+
+class Limits(_Section):
+    """Bounds that end a run as a fault (docs/errors.md), checked at every step by an event.
+
+    Collision: a centre distance r_ij falls to the contact distance
+    d_ij = max(min_distance_m, R_i + R_j), R the sphere radii (``formation.radius_m`` where the
+    formation has it, else 0). Escape: a centre distance exceeds ``max_length_m``. Singularity: the
+    reduced model's |theta| reaches ``max_abs_theta_deg`` (its equations hold tan(theta), paper
+    Eq. 13-14, singular at 90 deg).
+    """
+
+    max_length_m: PositiveFinite = Field(1.0e4, description="escape bound on centre distances, m")
+    min_distance_m: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
+        0.0, description="keep-out distance between craft centres, m (at least R_i + R_j)"
+    )
+    max_abs_theta_deg: Annotated[float, Field(gt=0, lt=90)] = Field(
+        89.0, description="|theta| bound of the reduced model, deg"
+    )
+
+
+#: Output samples a run may ask for (duration / output_dt); beyond it the arrays would not fit.
+MAX_OUTPUT_SAMPLES = 10_000_000
 
 
 class UniformDispersion(_Section):
@@ -248,22 +283,27 @@ class Scenario(_Section):
         description="cartesian model: [[craft]] tables; none = three craft placed from [initial]",
     )
 
+    limits: Limits = Limits()
+
     @property
     def n_craft(self) -> int:
         return len(self.craft) or 3
 
     @pydantic.model_validator(mode="after")
     def _controller_settings(self) -> Scenario:
-        from coulomb_formation.control import get_controller
-
         try:
-            entry = get_controller(self.controller.name)
+            self.controller_settings()
         except KeyError as exc:
             raise ValueError(f"controller.name: {exc.args[0]}") from None
-        try:
-            entry.settings_model.model_validate(self.controller.settings())
         except pydantic.ValidationError as exc:
-            raise ValueError(_format_errors(exc, prefix="controller")) from None
+            from coulomb_formation.control import get_controller
+
+            model = get_controller(self.controller.name).settings_model
+            raise ValueError(
+                _format_errors(
+                    exc, prefix="controller", root=model, extra_known=tuple(Controller.model_fields)
+                )
+            ) from None
         sample = self.controller.sample_s
         if sample > 0:
             for key, value in (
@@ -327,12 +367,73 @@ class Scenario(_Section):
             raise ValueError("disturbance.kind: acts on the two lengths of three craft")
         return self
 
+    @pydantic.model_validator(mode="after")
+    def _consistent(self) -> Scenario:
+        """Rules across keys: output grid, and initial/target geometry against `limits`.
+
+        Every centre distance of the initial state (``[[craft]]`` positions on the cartesian
+        model) and of the target lies strictly between the contact distance
+        (`contact_distances_m`) and ``limits.max_length_m``, and on the collinear model |theta|
+        is below ``limits.max_abs_theta_deg``: a run that starts (or aims) at a fault is an
+        input error.
+        """
+        problems = []
+        duration_s = self.duration_h * 3600.0
+        if self.output_dt_s > duration_s:
+            problems.append(
+                f"output_dt_s: {self.output_dt_s:g} s is longer than the duration "
+                f"({duration_s:g} s = duration_h * 3600)"
+            )
+        elif duration_s / self.output_dt_s > MAX_OUTPUT_SAMPLES:
+            problems.append(
+                f"output_dt_s: {self.output_dt_s:g} s gives {duration_s / self.output_dt_s:.3g} "
+                f"samples over duration_h; at most {MAX_OUTPUT_SAMPLES:.0e}"
+            )
+        contact = contact_distances_m(self)
+        bound = self.limits.max_length_m
+        theta_max = self.limits.max_abs_theta_deg
+        tables: list[tuple[str, Any]] = [
+            ("craft", self) if self.craft else ("initial", self.initial)
+        ]
+        if self.n_craft == 3:
+            tables.append(("target", self.target))
+        for table, state in tables:
+            distances = (
+                craft_pair_distances(state) if table == "craft" else pair_distances_of(state)
+            )
+            for pair, (keys, dist) in distances.items():
+                where = " + ".join(keys if table == "craft" else (f"{table}.{k}" for k in keys))
+                if dist <= contact[pair]:
+                    problems.append(
+                        f"{where}: craft {pair[0]} and {pair[1]} at {dist:g} m: the distance "
+                        f"must exceed the contact distance {contact[pair]:g} m "
+                        "(limits.min_distance_m, or the sum of the sphere radii)"
+                    )
+                elif dist >= bound:
+                    problems.append(
+                        f"{where}: craft {pair[0]} and {pair[1]} at {dist:g} m: the distance "
+                        f"must be below limits.max_length_m = {bound:g} m"
+                    )
+            singular = self.formation.model == "collinear" and table != "craft"
+            if singular and abs(math.degrees(state.theta)) >= theta_max:
+                problems.append(
+                    f"{table}.theta: |{state.theta:g} rad| is not below "
+                    f"limits.max_abs_theta_deg = {theta_max:g} deg (tan theta singularity)"
+                )
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
     def controller_settings(self) -> BaseModel:
-        """The controller's settings, validated by its registered model (defaults filled in)."""
+        """The controller's settings, validated (strictly) by its registered model.
+
+        Defaults are filled in; KeyError for an unknown controller name, pydantic's
+        ValidationError for bad settings.
+        """
         from coulomb_formation.control import get_controller
 
         entry = get_controller(self.controller.name)
-        return entry.settings_model.model_validate(self.controller.settings())
+        return entry.settings_model.model_validate(self.controller.settings(), strict=True)
 
     def to_toml(self) -> str:
         """The complete scenario as TOML (defaults included), valid as a scenario file."""
@@ -358,18 +459,172 @@ def _drop_none(value: Any) -> Any:
     return value
 
 
-def _format_errors(exc: pydantic.ValidationError, prefix: str = "") -> str:
-    lines = []
+#: Craft pair (i, j) -> (the keys of a reduced state or target it follows from, the distance).
+_COLLINEAR_PAIRS = {
+    (1, 2): (("l12",), lambda s: s.l12),
+    (1, 3): (("l12", "l23"), lambda s: s.l12 + s.l23),
+    (2, 3): (("l23",), lambda s: s.l23),
+}
+
+
+def pair_distances_of(
+    state: ReducedState | Target,
+) -> dict[tuple[int, int], tuple[tuple[str, ...], float]]:
+    """Centre distance of each craft pair of a collinear state and the keys it follows from, m:
+    {(1, 2): (("l12",), l12), (1, 3): (("l12", "l23"), l12 + l23), (2, 3): (("l23",), l23)}."""
+    return {pair: (keys, float(fn(state))) for pair, (keys, fn) in _COLLINEAR_PAIRS.items()}
+
+
+def craft_pair_distances(
+    scenario: Scenario,
+) -> dict[tuple[int, int], tuple[tuple[str, ...], float]]:
+    """Centre distances of every pair of the ``[[craft]]`` tables (cartesian model), m, and the
+    keys they follow from: {(i, j): (("craft[i-1].position_m", "craft[j-1].position_m"), r)}."""
+    out: dict[tuple[int, int], tuple[tuple[str, ...], float]] = {}
+    for i, j in itertools.combinations(range(1, len(scenario.craft) + 1), 2):
+        a, b = scenario.craft[i - 1].position_m, scenario.craft[j - 1].position_m
+        keys = (f"craft[{i - 1}].position_m", f"craft[{j - 1}].position_m")
+        out[(i, j)] = (keys, math.dist(a, b))
+    return out
+
+
+def sphere_radii_m(scenario: Scenario) -> list[float]:
+    """The craft's sphere radii, m: ``[[craft]] radius_m``, else ``formation.radius_m``."""
+    default = scenario.formation.radius_m
+    if scenario.craft:
+        return [float(c.radius_m or default) for c in scenario.craft]
+    return [float(default)] * scenario.n_craft
+
+
+def contact_distances_m(scenario: Scenario) -> dict[tuple[int, int], float]:
+    """Contact distance of each craft pair (i, j), 1-based, m: max(limits.min_distance_m,
+    R_i + R_j). Below it the two spheres overlap (or the keep-out distance is violated)."""
+    radii = sphere_radii_m(scenario)
+    floor = scenario.limits.min_distance_m
+    return {
+        (i, j): max(floor, radii[i - 1] + radii[j - 1])
+        for i, j in itertools.combinations(range(1, len(radii) + 1), 2)
+    }
+
+
+def _union_members(annotation: Any) -> list[Any]:
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return list(typing.get_args(annotation))
+    return [annotation]
+
+
+def _is_model(tp: Any) -> bool:
+    return isinstance(tp, type) and issubclass(tp, BaseModel)
+
+
+def _resolve_loc(root: type[BaseModel] | None, loc: tuple) -> tuple[list[str], Any]:
+    """The key path a user wrote for a pydantic error location, and the model of its table.
+
+    pydantic puts the tag of a union member into the location (``disturbance.paper.a1``,
+    ``controller.c.list[float].1``); users never wrote it, so it is dropped (``disturbance.a1``,
+    ``controller.c[1]``). The model returned is that of the last table on the path (None if the
+    path leaves the schema).
+    """
+    shown: list[str] = []
+    table: Any = root  # a model class, a list of union members, ("dict", value type) or None
+    for part in loc:
+        if isinstance(part, int):
+            if shown:
+                shown[-1] += f"[{part}]"
+            table = None
+        elif isinstance(table, list):  # a union: `part` names the member
+            table = next((m for m in table if _is_model(m) and part in _tags_of(m)), None)
+        elif isinstance(table, tuple):  # a table of user-named entries: `part` is the name
+            shown.append(str(part))
+            table = _table_of(table[1])
+        elif _is_model(table) and part in table.model_fields:
+            shown.append(part)
+            table = _table_of(table.model_fields[part].annotation)
+        else:
+            shown.append(str(part))
+            table = None
+    return shown, table
+
+
+def _table_of(annotation: Any) -> Any:
+    if typing.get_origin(annotation) is dict:
+        return ("dict", typing.get_args(annotation)[1])
+    if typing.get_origin(annotation) is typing.Annotated:
+        return _table_of(typing.get_args(annotation)[0])
+    members = _union_members(annotation)
+    if len(members) > 1:
+        return [_table_of(m) if typing.get_origin(m) is typing.Annotated else m for m in members]
+    return members[0] if _is_model(members[0]) else None
+
+
+def _tags_of(model: type[BaseModel]) -> set[Any]:
+    """The values of the model's one-value Literal fields (a tagged union member's tag)."""
+    tags = set()
+    for field in model.model_fields.values():
+        if typing.get_origin(field.annotation) is typing.Literal:
+            args = typing.get_args(field.annotation)
+            if len(args) == 1:
+                tags.add(args[0])
+    return tags
+
+
+def _format_errors(
+    exc: pydantic.ValidationError,
+    prefix: str = "",
+    root: type[BaseModel] | None = None,
+    extra_known: tuple[str, ...] = (),
+) -> str:
+    """One line naming each key at fault and the rule: ``key: rule (got VALUE)``; joined by "; ".
+
+    ``root`` is the model validated (default `Scenario`), used to name the known keys of a table
+    for an unknown key ("did you mean"), ``prefix`` the path of that model in the scenario.
+    """
+    root = Scenario if root is None else root
+    by_key: dict[str, tuple[list[str], str]] = {}
     for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"])
-        key = ".".join(p for p in (prefix, loc) if p)
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        if err["type"] == "value_error" and msg.startswith("Value error, "):
+        shown, table = _resolve_loc(root, tuple(err["loc"]))
+        kind, msg, ctx = err["type"], err["msg"], err.get("ctx") or {}
+        got = f" (got {_short(err.get('input'))})" if err["loc"] else ""
+        if kind == "extra_forbidden":
+            parent = _resolve_loc(root, tuple(err["loc"])[:-1])[1]
+            known = list(parent.model_fields) if _is_model(parent) else []
+            extra = extra_known if len(shown) == 1 else ()
+            msg = "unknown key" + did_you_mean(shown[-1], [*known, *extra])
+            if known:
+                msg += f" (known: {', '.join([*extra, *known])})"
+            got = ""
+        elif kind == "missing":
+            msg, got = "missing required key", ""
+        elif kind == "literal_error":
+            msg = unknown_name("value", err["input"], re.findall(r"'([^']*)'", ctx["expected"]))
+            got = ""
+        elif kind in ("union_tag_invalid", "union_tag_not_found"):
+            tag_key = str(ctx.get("discriminator", "kind")).strip("'")
+            shown = [*shown, tag_key]
+            expected = re.findall(r"'([^']*)'", str(ctx.get("expected_tags", "")))
+            tag = str(ctx.get("tag"))
+            msg = (
+                unknown_name(f"{shown[0]} {tag_key}", tag, expected)
+                if kind == "union_tag_invalid"
+                else f"missing required key (one of: {', '.join(expected)})"
+            )
+            got = ""
+        elif kind == "value_error":
             msg = msg.removeprefix("Value error, ")
-        lines.append(f"{key}: {msg}" if key else msg)
-    return "; ".join(lines)
+        key = ".".join(p for p in (prefix, ".".join(shown)) if p)
+        msgs, _ = by_key.setdefault(key, ([], got))
+        if msg not in msgs:
+            msgs.append(msg)
+    # the members of a plain union (a number or a list) fail separately: one entry per key
+    return "; ".join(
+        f"{k}: {' or '.join(v)}{got}" if k else " or ".join(v) + got
+        for k, (v, got) in by_key.items()
+    )
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def validate_scenario(data: dict[str, Any]) -> Scenario:
@@ -398,18 +653,30 @@ def builtin_scenarios() -> dict[str, str]:
 
 
 def read_scenario_data(source: str | Path) -> dict[str, Any]:
-    """The raw mapping of a built-in scenario name or a TOML file path."""
+    """The raw mapping of a built-in scenario name or a TOML file path.
+
+    A source that ends in ``.toml``, contains a path separator or exists is a file; anything else
+    a built-in name. ScenarioError: a missing or unreadable file (not UTF-8, a folder), invalid
+    TOML (with its line and column), an unknown built-in name (with the closest one).
+    """
     path = Path(source)
-    if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
+    text_source = str(source)
+    if path.suffix == ".toml" or path.exists() or "/" in text_source or "\\" in text_source:
+        if not path.exists():
             raise ScenarioError(f"scenario file not found: {path}")
-        text = path.read_text()
+        if not path.is_file():
+            raise ScenarioError(f"scenario file {path} is not a file")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None
+        except OSError as exc:
+            raise ScenarioError(f"{path}: cannot be read: {exc.strerror}") from None
     else:
-        name = str(source)
+        name = text_source
         entry = _builtin_dir() / f"{name}.toml"
-        if not entry.is_file():
-            known = ", ".join(builtin_scenarios())
-            raise ScenarioError(f"unknown scenario {name!r}; built-in scenarios: {known}")
+        if not name or not entry.is_file():
+            raise ScenarioError(unknown_name("scenario", name, builtin_scenarios()))
         text = entry.read_text()
         path = Path(f"{name}.toml")
     try:

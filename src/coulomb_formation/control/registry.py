@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import pydantic
 
+from coulomb_formation.errors import unknown_name
 from coulomb_formation.models.collinear import CollinearParams
 
 
@@ -97,12 +98,11 @@ def register_controller(
 
 
 def get_controller(name: str) -> ControllerEntry:
-    """The registered controller ``name``; KeyError naming the known ones if absent."""
+    """The registered controller ``name``; KeyError naming the closest and the known ones."""
     try:
         return _REGISTRY[name]
     except KeyError:
-        known = ", ".join(sorted(_REGISTRY))
-        raise KeyError(f"unknown controller {name!r}; known controllers: {known}") from None
+        raise KeyError(unknown_name("controller", name, _REGISTRY)) from None
 
 
 def available_controllers() -> list[str]:

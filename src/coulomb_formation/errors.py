@@ -1,0 +1,80 @@
+"""The library's error kinds and the ``coulomb`` command's exit codes (docs/errors.md).
+
+Two families, told apart by their exit code:
+
+- `UserError` (exit 2): the input cannot be used -- a scenario file, a built-in name, a ``--set``
+  override, a command-line argument, an output folder that already holds results. Nothing is run
+  and nothing is written; the message names the key path (or argument) and the rule it breaks.
+- `RunFault` (exit 3): the input was valid but the run could not go on -- a collision, an escape,
+  the reduced model's Euler-angle singularity, a non-finite state, an integrator that gave up, an
+  exception in the user's controller. The results up to the fault are kept (``fault.dataset``)
+  and the fault is recorded in them.
+
+Exit code 1 is left to real bugs (an unexpected exception, shown with its traceback) and 130 to an
+interrupt (Ctrl-C), as in POSIX shells.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+from typing import Any
+
+EXIT_OK = 0
+EXIT_INTERNAL_ERROR = 1
+EXIT_USER_ERROR = 2
+EXIT_RUN_FAULT = 3
+EXIT_INTERRUPTED = 130
+
+
+class CoulombError(Exception):
+    """Base of the errors the library reports to its users (never a bug)."""
+
+    exit_code = EXIT_INTERNAL_ERROR
+
+
+class UserError(CoulombError):
+    """An error in the user's input: reported in one line, exit code 2, nothing written."""
+
+    exit_code = EXIT_USER_ERROR
+
+
+class OutputExistsError(UserError):
+    """The output folder already holds results and overwriting was not asked for (``--force``)."""
+
+
+class ControllerError(CoulombError):
+    """The user's control law raised an exception (while JAX traced it, or in a callback).
+
+    Raised inside the library and turned into a `RunFault` of kind ``controller_error`` by
+    `coulomb_formation.simulate.simulate`, with the results up to the failure kept.
+    """
+
+    exit_code = EXIT_RUN_FAULT
+
+
+class RunFault(CoulombError):
+    """A run that stopped before its end time; ``fault`` says why, ``dataset`` holds the results.
+
+    ``fault`` is a `coulomb_formation.faults.Fault`; ``dataset`` the xarray Dataset up to the
+    fault (the fault's sample included) or None where not even the initial sample exists.
+    """
+
+    exit_code = EXIT_RUN_FAULT
+
+    def __init__(self, fault: Any, dataset: Any = None):
+        super().__init__(fault.message)
+        self.fault = fault
+        self.dataset = dataset
+
+
+def did_you_mean(word: str, known: Iterable[str]) -> str:
+    """`` did you mean 'x'?`` for the closest of ``known`` (difflib ratio >= 0.6), else ``''``."""
+    close = difflib.get_close_matches(str(word), [str(k) for k in known], n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def unknown_name(what: str, name: str, known: Iterable[str]) -> str:
+    """``unknown WHAT 'name'; did you mean 'x'? known WHATs: a, b`` (one line)."""
+    known = sorted(known)
+    return f"unknown {what} {name!r}{did_you_mean(name, known)} (known: {', '.join(known)})"
