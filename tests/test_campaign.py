@@ -223,7 +223,7 @@ def test_cli_montecarlo_non_tty_is_quiet(tmp_path, runner, local_store, scenario
     assert f"{RUNS} runs (0 failed)" in result.output
     xr.testing.assert_identical(open_campaign(out).load(), local_store[1])
     again = runner.invoke(app, args)
-    assert again.exit_code != 0 and "--resume" in str(again.exception)
+    assert again.exit_code == 2 and "--resume" in again.output  # a user error (docs/errors.md)
 
 
 def test_campaign_report_tables_and_figures(tmp_path, runner, local_store):

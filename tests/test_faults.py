@@ -188,3 +188,30 @@ def test_cli_fault_writes_partial_results_exit_3(runner, tmp_path):
     assert "already holds results" in again.output and "--force" in again.output
     forced = runner.invoke(app, [*args, "--force"])
     assert forced.exit_code == EXIT_RUN_FAULT
+
+
+def test_campaign_records_failed_runs_with_their_fault_and_goes_on(tmp_path):
+    """Monte Carlo (adaptive integrator: the events of `solve`, vmapped): a collision fails its
+    run with the kind and time, the other runs of the batch complete."""
+    from coulomb_formation.campaign import open_campaign, run_campaign
+
+    sc = open_loop(
+        *COLLIDE,
+        "campaign.integrator='adaptive'",
+        'dispersions."controller.Q12"={dist="uniform", low=-3e-11, high=1e-10}',
+    )
+    run_campaign(sc, 4, tmp_path / "mc.zarr", seed=3, batch_size=4)
+    ds = open_campaign(tmp_path / "mc.zarr").load()
+    q12 = ds["controller.Q12"].values
+    failed = ds["status"].values == "failed"
+    assert failed.any() and (~failed).any(), q12
+    assert (q12[failed] < 0).all()
+    single = fault_of(open_loop(*COLLIDE))  # Q12 = -2e-11
+    for reason in ds["failure_reason"].values[failed]:
+        assert reason.startswith("collision at t = ")
+        t = float(reason.split("t = ")[1].split(" s")[0])
+        assert 0 < t < 3 * 3600.0
+    assert set(ds["failure_reason"].values[~failed]) == {""}
+    l12 = ds["l12"].values[failed]
+    assert np.isnan(l12[:, -1]).all() and (np.nanmin(l12, axis=1) > 2.0).all()
+    assert single.fault.kind == "collision"

@@ -64,8 +64,10 @@ def paper_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
         _panel(ax, hours, series, ylabel, f"{title} — {name}")
         if filename.startswith(("fig5", "fig6")):
             # the first minutes' transient is 1000x the steady values: symmetric log scale
-            steady = np.nanmax(np.abs(np.concatenate([v[len(v) // 2 :] for _, v in series])))
-            ax.set_yscale("symlog", linthresh=max(float(steady), 1e-30))
+            tail = np.concatenate([v[len(v) // 2 :] for _, v in series])
+            tail = np.abs(tail[np.isfinite(tail)])  # a run stopped by a fault may have NaN
+            steady = float(tail.max()) if tail.size else 0.0
+            ax.set_yscale("symlog", linthresh=max(steady, 1e-30))
         if filename.startswith("fig5") and "realizable" in ds:
             bad = ~ds["realizable"].values.astype(bool)
             if bad.any():

@@ -682,7 +682,8 @@ def read_scenario_data(source: str | Path) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: invalid TOML: {exc}") from None
+        where = "" if "line" in str(exc) else f" (line {text.count(chr(10)) + 1}, the last)"
+        raise ScenarioError(f"{path}: invalid TOML: {exc}{where}") from None
 
 
 # --- overrides ---------------------------------------------------------------------------------

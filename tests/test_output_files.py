@@ -1,0 +1,97 @@
+"""Run folders are written all or nothing, and results are not overwritten without --force.
+
+The datasets here are built by `to_dataset` from made-up arrays: nothing is integrated.
+"""
+
+import json
+import os
+import signal
+import stat
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from coulomb_formation import plots, results
+from coulomb_formation.errors import OutputExistsError, UserError
+from coulomb_formation.results import _interrupts_held, check_output_folder, write_run
+from coulomb_formation.scenario import load_scenario
+from coulomb_formation.simulate import to_dataset
+
+
+def dataset(l12_value: float, n: int = 5) -> xr.Dataset:
+    sc = load_scenario("paper", ["duration_h=0.1"])
+    ts = np.linspace(0.0, 360.0, n)
+    ys = np.tile([0.1, 0.1, l12_value, 31.0, 0, 0, 0, 0], (n, 1))
+    u = np.full((n, 3), 1e-12)
+    return to_dataset(sc, ts, ys, u, u * 0.0, np.ones(n, bool), np.full((n, 3), 1e-6))
+
+
+def names(folder):
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_existing_results_need_force(tmp_path):
+    folder = tmp_path / "run"
+    write_run(dataset(41.0), folder, figures=False)
+    with pytest.raises(OutputExistsError, match="already holds results.*--force"):
+        write_run(dataset(42.0), folder, figures=False)
+    assert json.loads((folder / "summary.json").read_text())["final"]["l12"] == 41.0
+    write_run(dataset(42.0), folder, figures=False, force=True)
+    assert json.loads((folder / "summary.json").read_text())["final"]["l12"] == 42.0
+    # a folder with other files but no results is fine; a file is not a folder
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    check_output_folder(other)
+    with pytest.raises(UserError, match="is a file"):
+        check_output_folder(other / "notes.txt")
+
+
+def test_interrupt_while_writing_keeps_the_previous_complete_results(tmp_path, monkeypatch):
+    folder = tmp_path / "run"
+    write_run(dataset(41.0), folder)
+    before = {p: (folder / p).read_bytes() for p in ("result.nc", "summary.json")}
+
+    def interrupted(ds, where):
+        (where).mkdir(parents=True)
+        (where / "fig3_lengths.png").write_bytes(b"half")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plots, "paper_figures", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_run(dataset(42.0), folder, force=True)
+    assert names(folder) == ["figures", "result.nc", "summary.json"]  # no staging left behind
+    for p, content in before.items():
+        assert (folder / p).read_bytes() == content
+    assert (folder / "figures" / "fig3_lengths.png").read_bytes()[:4] == b"\x89PNG"
+
+    fresh = tmp_path / "fresh"
+    with pytest.raises(KeyboardInterrupt):
+        write_run(dataset(42.0), fresh)
+    assert names(fresh) == []  # nothing half-written
+
+
+def test_rewrite_without_figures_removes_the_old_ones(tmp_path):
+    folder = tmp_path / "run"
+    write_run(dataset(41.0), folder)
+    write_run(dataset(42.0), folder, figures=False, force=True)
+    assert names(folder) == ["result.nc", "summary.json"]  # no figures of another run
+    ds = xr.load_dataset(folder / "result.nc", engine="h5netcdf")
+    assert float(ds["l12"][0]) == 42.0
+    mode = stat.S_IMODE(os.stat(folder / "result.nc").st_mode)
+    assert mode & stat.S_IRGRP  # not the private mode of a temporary file
+
+
+def test_ctrl_c_is_held_until_the_commit_is_done():
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with _interrupts_held():
+            signal.raise_signal(signal.SIGINT)
+            done.append("renames finished")
+    assert done == ["renames finished"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_result_names_are_the_run_outputs():
+    assert results.RESULT_NAMES == ("result.nc", "summary.json", "figures")
