@@ -84,9 +84,25 @@ def test_missing_required_keys():
 
 def test_contact_distance_rule_uses_the_limits_floor():
     sc = load_scenario("paper", ["limits.min_distance_m=3"])
-    assert contact_distances_m(sc) == {"12": 3.0, "13": 3.0, "23": 3.0}
+    assert contact_distances_m(sc) == {(1, 2): 3.0, (1, 3): 3.0, (2, 3): 3.0}
     with pytest.raises(ScenarioError, match=r"target.l12: craft 1 and 2 at 40 m"):
         load_scenario("paper", ["limits.min_distance_m=40"])
+
+
+def test_cartesian_craft_must_not_overlap():
+    data = {
+        "name": "x",
+        "duration_h": 1,
+        "formation": {"model": "cartesian", "radius_m": 1.0},
+        "craft": [{"position_m": [0, 0, 0]}, {"position_m": [1.5, 0, 0]}],
+        "controller": {"name": "constant-charge", "charges_C": [0.0, 0.0]},
+    }
+    with pytest.raises(ScenarioError, match=r"craft\[0\].position_m \+ craft\[1\].position_m: "):
+        validate_scenario(data)
+    data["controller"]["charges_C"] = [0.0, 0.0, 0.0]
+    data["craft"][1]["position_m"] = [5.0, 0, 0]
+    with pytest.raises(ScenarioError, match="controller.charges_C: 2 craft need 2 charges"):
+        validate_scenario(data)
 
 
 def test_did_you_mean():

@@ -215,3 +215,30 @@ def test_campaign_records_failed_runs_with_their_fault_and_goes_on(tmp_path):
     l12 = ds["l12"].values[failed]
     assert np.isnan(l12[:, -1]).all() and (np.nanmin(l12, axis=1) > 2.0).all()
     assert single.fault.kind == "collision"
+
+
+CARTESIAN = {
+    "name": "cartesian-collision",
+    "duration_h": 0.5,
+    "formation": {"model": "cartesian", "mass_kg": 100.0, "radius_m": 1.0, "gravity": "exact"},
+    "craft": [
+        {"position_m": [0.0, -8.0, 0.0]},
+        {"position_m": [0.0, 8.0, 0.0]},
+        {"position_m": [0.0, 0.0, 30.0]},
+    ],
+    "controller": {"name": "constant-charge", "charges_C": [1e-5, -1e-5, 0.0]},
+}
+
+
+def test_open_loop_cartesian_collision():
+    """Truth model, open loop: two craft of opposite charge fall together and touch."""
+    from coulomb_formation.scenario import validate_scenario
+
+    fault = fault_of(validate_scenario(CARTESIAN))
+    ds = fault.dataset
+    assert fault.fault.kind == "collision" and fault.fault.craft == (1, 2)
+    r = ds["position"].values[-1]
+    assert np.linalg.norm(r[0] - r[1]) == pytest.approx(2.0, abs=1e-6)  # R1 + R2
+    gaps = np.linalg.norm(ds["position"].values[:, 0] - ds["position"].values[:, 1], axis=-1)
+    assert (gaps[:-1] > 2.0).all() and ds["time"].values[-1] == fault.fault.time_s
+    assert 0 < fault.fault.time_s < 1800.0
