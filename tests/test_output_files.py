@@ -95,3 +95,13 @@ def test_ctrl_c_is_held_until_the_commit_is_done():
 
 def test_result_names_are_the_run_outputs():
     assert results.RESULT_NAMES == ("result.nc", "summary.json", "figures")
+
+
+def test_reproduce_refuses_an_existing_report(runner, tmp_path):
+    from coulomb_formation.cli import app
+
+    (tmp_path / "report.md").write_text("an earlier report")
+    result = runner.invoke(app, ["reproduce", "--out", str(tmp_path), "--duration-h", "0.1"])
+    assert result.exit_code == 2
+    assert "already holds results (report.md)" in " ".join(result.output.split())
+    assert (tmp_path / "report.md").read_text() == "an earlier report"

@@ -1,6 +1,7 @@
 """Truth model through scenarios, simulate and the CLI: keys, result.nc, equilibrium, modes."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import tomli_w
 import xarray as xr
 from truth_support import clohessy_wiltshire
 
-from coulomb_formation.cli import UserError, app
+from coulomb_formation.cli import app
 from coulomb_formation.constants import MU_EARTH
 from coulomb_formation.scenario import ScenarioError, load_scenario, validate_scenario
 
@@ -46,12 +47,12 @@ def test_orbit_radius_gives_mean_motion():
             _open_loop(formation={"model": "collinear"}, craft=[{"position_m": [1, 2, 3]}]),
             "craft",
         ),
-        (_open_loop(craft=[{"position_m": [1, 2]}]), "craft.0.position_m"),
+        (_open_loop(craft=[{"position_m": [1, 2]}]), "craft[0].position_m"),
         (_open_loop(formation={"gravity": "newton"}), "formation.gravity"),
     ],
 )
 def test_bad_truth_keys_name_the_key(data, key):
-    with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+    with pytest.raises(ScenarioError, match=re.escape(key)):
         validate_scenario(data)
 
 
@@ -66,7 +67,9 @@ def _run(runner, tmp_path, data, *args):
     path = tmp_path / "sc.toml"
     path.write_text(tomli_w.dumps(data))
     out = tmp_path / "out"
-    result = runner.invoke(app, ["run", str(path), "--out", str(out), "--no-figures", *args])
+    result = runner.invoke(
+        app, ["run", str(path), "--out", str(out), "--no-figures", "--force", *args]
+    )
     assert result.exit_code == 0, result.output
     return xr.load_dataset(out / "result.nc", engine="h5netcdf")
 
@@ -145,7 +148,7 @@ def test_equilibrium_json(runner):
 @pytest.mark.parametrize("args", [[], ["--Q13", "1e-11", "--min-max-charge"]])
 def test_equilibrium_member_choice_is_required_once(runner, args):
     result = runner.invoke(app, ["equilibrium", *args])
-    assert isinstance(result.exception, UserError)
+    assert result.exit_code == 2 and result.output.startswith("error: ")  # a UserError
 
 
 def test_modes_json(runner):

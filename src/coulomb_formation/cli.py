@@ -142,12 +142,17 @@ def reproduce(
         float | None,
         typer.Option(help="shorten every run to this many hours (quick looks; the report says so)"),
     ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="overwrite a report already in the output folder")
+    ] = False,
 ) -> None:
     """Run the paper's scenarios and the project's controllers; write report.md and report.html."""
     from coulomb_formation.report import RunOutcome, RunSpec, build_report
+    from coulomb_formation.results import check_output_folder
 
     if duration_h is not None and not duration_h > 0:
         raise UserError("--duration-h must be positive")
+    check_output_folder(out, force, names=("report.md", "report.html"))
     start = time.perf_counter()
     with console.status("starting...") as status:
 

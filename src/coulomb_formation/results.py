@@ -105,18 +105,21 @@ def write_json(data: dict, path: Path) -> None:
     _atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2) + "\n"))
 
 
-def existing_results(folder: Path) -> list[str]:
-    """The names of `RESULT_NAMES` already in ``folder`` (none if it does not exist)."""
-    return [name for name in RESULT_NAMES if (Path(folder) / name).exists()]
+def existing_results(folder: Path, names: tuple[str, ...] = RESULT_NAMES) -> list[str]:
+    """The ``names`` (default `RESULT_NAMES`) already in ``folder`` (none if it does not exist)."""
+    return [name for name in names if (Path(folder) / name).exists()]
 
 
-def check_output_folder(folder: Path, force: bool = False) -> None:
+def check_output_folder(
+    folder: Path, force: bool = False, names: tuple[str, ...] = RESULT_NAMES
+) -> None:
     """UserError if ``folder`` cannot take a run's results: it is a file, or it holds results
-    and ``force`` is false (OutputExistsError). Call it before a run to fail early."""
+    (any of ``names``) and ``force`` is false (OutputExistsError). Call it before a run to fail
+    early."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise UserError(f"output folder {folder} is a file")
-    found = existing_results(folder)
+    found = existing_results(folder, names)
     if found and not force:
         raise OutputExistsError(
             f"output folder {folder} already holds results ({', '.join(found)}); "
