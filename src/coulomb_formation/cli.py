@@ -201,7 +201,7 @@ def montecarlo(
     ] = None,
     set_: SetOption = None,
 ) -> None:
-    """Run a Monte Carlo campaign of the scenario's [dispersions] into a zarr store."""
+    """Run a Monte Carlo campaign of the scenario's dispersions into a zarr store."""
     from coulomb_formation.campaign import CampaignError, run_campaign
     from coulomb_formation.scenario import load_scenario
 
