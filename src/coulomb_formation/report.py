@@ -36,7 +36,7 @@ from coulomb_formation.constants import (
 from coulomb_formation.control import allocation
 from coulomb_formation.models import collinear
 from coulomb_formation.physics.coulomb import coulomb_force, sphere_potential
-from coulomb_formation.results import summary
+from coulomb_formation.results import atomic_write, summary
 from coulomb_formation.scenario import Scenario, load_scenario
 
 #: The paper's printed values (Shi et al. 2017, abstract and Section 3), quoted as its claims.
@@ -531,9 +531,10 @@ def build_report(
 
     text = _markdown(outcomes, analysis, duration_h, folder)
     md = folder / "report.md"
-    md.write_text(text)
+    atomic_write(md, lambda tmp: tmp.write_text(text))
     page = folder / "report.html"
-    page.write_text(markdown_to_html(text, folder, "coulomb reproduce"))
+    html = markdown_to_html(text, folder, "coulomb reproduce")
+    atomic_write(page, lambda tmp: tmp.write_text(html))
     return Report(folder, md, page, figures, outcomes, analysis)
 
 

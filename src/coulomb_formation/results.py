@@ -72,7 +72,7 @@ def _fault_record(ds: xr.Dataset) -> dict[str, Any] | None:
     return record or None
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
     """Write through a temporary file in the same folder, then rename over ``path``."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
@@ -98,11 +98,11 @@ def write_dataset(ds: xr.Dataset, path: Path) -> None:
         if var.dtype == bool:
             enc[name] = var.astype("i1")
             enc[name].attrs.update(var.attrs, flag_values=[0, 1], flag_meanings="false true")
-    _atomic_write(path, lambda tmp: enc.to_netcdf(tmp, engine="h5netcdf"))
+    atomic_write(path, lambda tmp: enc.to_netcdf(tmp, engine="h5netcdf"))
 
 
 def write_json(data: dict, path: Path) -> None:
-    _atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2) + "\n"))
+    atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2) + "\n"))
 
 
 def existing_results(folder: Path, names: tuple[str, ...] = RESULT_NAMES) -> list[str]:
