@@ -64,37 +64,45 @@ SOLVERS = {
 }
 
 
-class ClosedLoop(eqx.Module):
-    """The reduced model closed by a control law: everything the vector field needs.
-
-    All numeric fields are pytree leaves, so a batch of closed loops (dispersed parameters,
-    gains, targets, fault limits) vmaps through the same compiled solve. ``limits`` are the fault
-    bounds that `solve` watches (`coulomb_formation.faults`); none by default.
+class _ControlledModel(eqx.Module):
+    """What both closed loops share: the plant parameters, the control law and its context,
+    the disturbance, and the fault limits that `solve` watches (`coulomb_formation.faults`;
+    none by default). All numeric fields are pytree leaves, so a batch of closed loops
+    (dispersed parameters, gains, targets, fault limits) vmaps through the same compiled solve.
     """
 
-    params: collinear.CollinearParams
+    params: Any
     context: ControlContext
     disturbance: Any
     law: Any = eqx.field(static=True)
     law_output: str = eqx.field(static=True, default="products")
     limits: FaultLimits = eqx.field(default_factory=FaultLimits.unbounded)
 
-    def _law(self, t, x):
-        """law(t, x, context); a Python exception in the law becomes `ControllerError`."""
+    def observe(self, state):
+        """What the law sees of the state (the reduced state as it is)."""
+        return state
+
+    def law_value(self, t, state):
+        """What the law returns: charges in C or products (3,) in C^2; a Python exception in
+        the law becomes `ControllerError`."""
         try:
-            return self.law(t, x, self.context)
+            return self.law(t, self.observe(state), self.context)
         except Exception as exc:  # the user's code, while JAX traces it
             raise ControllerError(_exception_line(self.law, exc)) from exc
 
+    def charges(self, t, state):
+        """The craft charges (C): the law's own, or those realizing its products (NaN if none)."""
+        out = self.law_value(t, state)
+        return out if self.law_output == "charges" else charges_from_products(out)
+
+
+class ClosedLoop(_ControlledModel):
+    """The reduced model (`collinear.CollinearParams`) closed by a control law."""
+
     def control(self, t, x):
         """The charge products (Q12, Q13, Q23) in C^2 commanded at (t, x)."""
-        out = self._law(t, x)
+        out = self.law_value(t, x)
         return products_from_charges(out) if self.law_output == "charges" else out
-
-    def charges(self, t, x):
-        """The craft charges (C): the law's own, or those realizing its products (NaN if none)."""
-        out = self._law(t, x)
-        return out if self.law_output == "charges" else charges_from_products(out)
 
     def command(self, t, x):
         """What the vector field needs from the controller: the products (C^2)."""
@@ -187,8 +195,8 @@ def closed_loop(scenario: Scenario, law=None) -> ClosedLoop:
     )
 
 
-class CartesianLoop(eqx.Module):
-    """The Cartesian truth model (models/cartesian.py) closed by a control law.
+class CartesianLoop(_ControlledModel):
+    """The Cartesian truth model (`cartesian.CartesianParams`) closed by a control law.
 
     A products law (the registry's default) gets the reduced state computed from the three
     Cartesian states (models/conversions.py) and its products are turned into charges by
@@ -198,24 +206,9 @@ class CartesianLoop(eqx.Module):
     the line (`length_accelerations_to_craft`).
     """
 
-    params: cartesian.CartesianParams
-    context: ControlContext
-    disturbance: Any
-    law: Any = eqx.field(static=True)
-    law_output: str = eqx.field(static=True, default="products")
-    limits: FaultLimits = eqx.field(default_factory=FaultLimits.unbounded)
-
     def observe(self, y):
         """What the law sees: the reduced state of three craft, else the (N, 6) state."""
         return cartesian_to_reduced(y) if y.shape[0] == 3 else y
-
-    def law_value(self, t, y):
-        """What the law returns: charges (N,) in C or products (3,) in C^2; a Python exception
-        in the law becomes `ControllerError`."""
-        try:
-            return self.law(t, self.observe(y), self.context)
-        except Exception as exc:  # the user's code, while JAX traces it
-            raise ControllerError(_exception_line(self.law, exc)) from exc
 
     def pair_distances(self, y):
         """Centre distances |rho_i - rho_j| of every pair (faults.craft_pairs order), m."""
@@ -225,11 +218,6 @@ class CartesianLoop(eqx.Module):
     def singular_angle(self, y):
         """No Euler angles in the Cartesian model: never singular."""
         return jnp.zeros_like(y[0, 0])
-
-    def charges(self, t, y):
-        """The craft charges (C) applied at (t, y)."""
-        c = self.law_value(t, y)
-        return c if self.law_output == "charges" else charges_from_products(c)
 
     def command(self, t, y):
         """What the vector field needs from the controller: the charges (`solve_sampled`)."""
