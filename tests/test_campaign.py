@@ -68,7 +68,7 @@ def test_store_has_runs_times_variables_and_dispersed_keys(local_store, scenario
     assert set(ds["status"].values) == {"ok"}
     assert np.all(ds["failure_reason"].values == "")
     assert ds.attrs["seed"] == SEED and ds.attrs["runs"] == RUNS
-    assert ds.attrs["batch_size"] == BATCH and ds.attrs["integrator"] == "fixed"
+    assert ds.attrs["batch_size"] == BATCH and ds.attrs["integrator"] == "exponential"
     # The stored dispersed values are the samples, and the runs started from them.
     values = sample(scenario, SEED, np.arange(RUNS))
     np.testing.assert_array_equal(ds["initial.l12"].values, values["initial.l12"])
@@ -79,17 +79,26 @@ def test_store_has_runs_times_variables_and_dispersed_keys(local_store, scenario
     assert np.all(np.abs(ds["l12"].values[:, -1] - 40.0) < np.abs(values["initial.l12"] - 40.0))
 
 
-def test_a_batch_equals_a_single_adaptive_run(local_store, scenario):
-    """Run 3 of the campaign against `simulate` of the same scenario (adaptive Tsit5 1e-9)."""
+@pytest.mark.parametrize("integrator", ["exponential", "fixed"])
+def test_a_batch_equals_a_single_adaptive_run(tmp_path, local_store, scenario, integrator):
+    """Run 3 of the campaign against `simulate` of the same scenario (adaptive Tsit5 1e-9),
+    for the default ETDRK4 grid and the explicit fixed grid."""
     from coulomb_formation.simulate import simulate
 
     _, ds = local_store
+    if integrator != "exponential":
+        path = tmp_path / f"{integrator}.zarr"
+        other = load_scenario("paper", SHORT + DISPERSIONS + [f"campaign.integrator={integrator}"])
+        run_campaign(other, RUNS, path, seed=SEED, batch_size=BATCH)
+        ds = open_campaign(path).load()
     l12, theta = float(ds["initial.l12"][3]), float(ds["initial.theta"][3])
     single = simulate(
         load_scenario("paper", SHORT + [f"initial.l12={l12!r}", f"initial.theta={theta!r}"])
     )
-    for name, tol in (("theta", 1e-9), ("psi", 1e-9), ("l12", 1e-7), ("l23", 1e-7)):
-        # rad, m; the fixed grid's largest error is in the lengths' first-minutes transient.
+    angle_tol = 1e-8 if integrator == "exponential" else 1e-9  # measured 3.7e-9 / 1.5e-10 rad
+    for name, tol in (("theta", angle_tol), ("psi", angle_tol), ("l12", 1e-7), ("l23", 1e-7)):
+        # rad, m; the largest errors follow the first minutes' transient (2 s / 1 s steps
+        # until 1 200 s, then 300 s / ~11 s steps).
         np.testing.assert_allclose(ds[name].values[3], single[name].values, rtol=0, atol=tol)
 
 

@@ -14,17 +14,22 @@ size, the number of workers, an interruption, or which other keys are dispersed.
 Runs are solved in batches of fixed size ``B`` (the last one padded): the dispersed values replace
 leaves of the `ClosedLoop` pytree and of x0, and one ``jax.jit(jax.vmap(...))`` compiled once per
 campaign solves the batch. Keys whose value changes the program (solver, controller.name, ...)
-cannot be dispersed. Two integrators (scenario ``[campaign]``):
+cannot be dispersed. Three integrators (scenario ``[campaign]``):
 
-* ``fixed`` (default): an explicit Runge-Kutta method of diffrax stepped on one time grid shared
-  by all runs: ``start_dt_s`` steps for the first ``start_s`` seconds (the boundary-layer
-  transient), then ``dt_s`` (default: 90 % of the method's real-axis stability limit divided by the
-  largest closed-loop Jacobian eigenvalue magnitude at the nominal and extreme dispersed
-  scenarios). Every lane does the same work, so vmap wastes nothing.
+* ``exponential`` (default): ETDRK4 (`exponential.etdrk4_solve`) on one time grid shared by all
+  runs: the closed-loop Jacobian at the target at rest (on the sliding surface, where the
+  boundary layer makes the loop stiff) is integrated exactly, the rest by four explicit stages;
+  ``start_dt_s`` (2 s) steps for the first ``start_s`` seconds (the transient, where the law
+  saturates and the frozen Jacobian does not hold), then ``dt_s`` (300 s). Every lane does the
+  same work, so vmap wastes nothing.
+* ``fixed``: an explicit Runge-Kutta method of diffrax on the same kind of grid: ``start_dt_s``
+  (1 s) steps for the first ``start_s`` seconds, then ``dt_s`` (default: 90 % of the method's
+  real-axis stability limit divided by the largest closed-loop Jacobian eigenvalue magnitude at
+  the nominal and extreme dispersed scenarios).
 * ``adaptive``: the scenario's ``[solver]`` (diffrax PID step control, `simulate.solve`) under
   vmap; lanes step in lockstep until the slowest finishes.
 
-benchmarks/montecarlo.py measures both (README, "Monte Carlo").
+benchmarks/montecarlo.py measures all three (README, "Monte Carlo").
 
 The store (zarr v3, written with xarray) has dimensions ``run`` and ``time``, the variables of a
 single run's result.nc with a leading ``run`` axis, one ``(run,)`` variable per dispersed key
@@ -43,6 +48,7 @@ import time
 import tomllib
 import zlib
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,6 +61,7 @@ import numpy as np
 import xarray as xr
 
 from coulomb_formation import __version__
+from coulomb_formation.exponential import etdrk4_solve
 from coulomb_formation.faults import FaultKind, fault_margins
 from coulomb_formation.scenario import (
     NormalDispersion,
@@ -73,6 +80,14 @@ FIXED_METHODS = {
     "ralston": diffrax.Ralston,
     "heun": diffrax.Heun,
 }
+
+#: Integrators stepping on the shared fixed grid (`fixed_grid`).
+FIXED_GRID = ("fixed", "exponential")
+
+#: Default steps (s) of the fixed-grid integrators during and after the start (chosen by
+#: benchmarks/montecarlo.py --solvers: final-state errors ~1e-9 rad against the 1e-6 required).
+EXPONENTIAL_START_DT_S, EXPONENTIAL_DT_S = 2.0, 300.0
+FIXED_START_DT_S = 1.0
 
 #: Fraction of the explicit stability limit used by the default fixed step.
 STABILITY_SAFETY = 0.9
@@ -176,14 +191,23 @@ class Plan:
         self.integrator = cfg.integrator
         self.dt_s: float | None = None
         self.segments: tuple[tuple[int, ...], ...] = ()
-        if cfg.integrator == "fixed":
+        if cfg.integrator in FIXED_GRID:
             if scenario.controller.sample_s:
                 raise ScenarioError(
                     "controller.sample_s: a sampled controller needs campaign.integrator = "
                     '"adaptive" (the fixed grid integrates the continuous law)'
                 )
-            self.dt_s = cfg.dt_s if cfg.dt_s is not None else self._stable_step()
-            self.segments = fixed_grid(self.ts, cfg.start_s, cfg.start_dt_s, self.dt_s)
+            exponential = cfg.integrator == "exponential"
+            if cfg.dt_s is not None:
+                self.dt_s = cfg.dt_s
+            elif exponential:
+                self.dt_s = min(scenario.output_dt_s, EXPONENTIAL_DT_S)
+            else:
+                self.dt_s = self._stable_step()
+            start_dt = cfg.start_dt_s or (
+                EXPONENTIAL_START_DT_S if exponential else FIXED_START_DT_S
+            )
+            self.segments = fixed_grid(self.ts, cfg.start_s, start_dt, self.dt_s)
 
     def _locate(self, key: str) -> list[Target]:
         nominal = _nominal_value(self.scenario, key)
@@ -297,15 +321,19 @@ def stability_limit(tableau) -> float:
     return float(ys[bad[0] - 1]) if bad.size else float(ys[-1])
 
 
+def at_rest(loop) -> jax.Array:
+    """The target at rest: on the sliding surface s = 0, where the boundary layer is stiffest."""
+    return jnp.concatenate([loop.context.target, jnp.zeros(4)])
+
+
 def spectral_radius(plan: Plan, values: np.ndarray) -> np.ndarray:
     """max |eig(dF/dx)| of the closed loop for each row of dispersed ``values``, at x0 and at
     the target at rest (on the sliding surface s = 0, where the boundary layer is stiffest)."""
 
     def one(leaves):
         loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(plan.treedef, leaves), plan.static)
-        at_rest = jnp.concatenate([loop.context.target, jnp.zeros(4)])
         jac = jax.jacfwd(lambda y: loop(0.0, y))
-        return jnp.stack([jac(x0), jac(at_rest)])
+        return jnp.stack([jac(x0), jac(at_rest(loop))])
 
     jacs = np.asarray(jax.jit(jax.vmap(one))(plan.batch_inputs(values)))
     jacs = jacs.reshape(-1, 8, 8)
@@ -393,8 +421,12 @@ def _make_batch_fn(plan: Plan):
         for i, value in zip(varying, dispersed, strict=True):
             leaves[i] = value
         loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(treedef, leaves), static)
-        if plan.integrator == "fixed":
-            ys = fixed_grid_solve(loop, x0, ts, plan.segments, method)
+        if plan.integrator in FIXED_GRID:
+            if plan.integrator == "exponential":
+                ys = etdrk4_solve(loop, jax.jacfwd(lambda y: loop(0.0, y))(at_rest(loop)), x0,
+                                  ts, plan.segments)  # fmt: skip
+            else:
+                ys = fixed_grid_solve(loop, x0, ts, plan.segments, method)
             code = jnp.asarray(0)
             steps = jnp.asarray(sum(n * k for _, n, k in plan.segments))
             first, kind = _first_failure(loop, ts, ys)
@@ -607,13 +639,18 @@ def run_campaign(
         raise CampaignError("--runs must be at least 1")
     path = Path(store)
     plan, _ = plan_for(scenario, batch_size)
+    created: Future | None = None
     n_batches = math.ceil(runs / plan.batch_size)
     if path.exists():
         if not resume:
             raise CampaignError(f"{path} exists: pass --resume to continue it, or remove it")
         done = _check_store(path, plan, seed, runs)
     else:
-        _create_store(path, plan, seed, runs)
+        # The store's metadata is written while the first batch compiles (joined before the
+        # first write): about 1 s of the start-up of a campaign.
+        creating = ThreadPoolExecutor(max_workers=1)
+        created = creating.submit(_create_store, path, plan, seed, runs)
+        creating.shutdown(wait=False)
         done = np.zeros(n_batches, dtype="i1")
     todo = [b for b in range(n_batches) if not done[b]]
     runs_done = int(
@@ -624,6 +661,8 @@ def run_campaign(
 
     def finished(batch: int, res: dict[str, Any]) -> None:
         nonlocal runs_done
+        if created is not None:
+            created.result()
         _write_batch(path, plan, res, runs, batch)
         runs_done += int(np.sum(res["runs"] < runs))
         if on_batch is not None:
@@ -641,8 +680,6 @@ def run_campaign(
 
 def _run_here(todo, compute, finished) -> None:
     """Compute batch b+1 while batch b is written (one writer thread keeps the order)."""
-    from concurrent.futures import ThreadPoolExecutor
-
     with ThreadPoolExecutor(max_workers=1) as writer:
         pending = None
         for b in todo:

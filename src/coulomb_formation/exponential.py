@@ -1,0 +1,124 @@
+"""Fourth-order exponential time differencing (ETDRK4) on a fixed grid, for batched campaigns.
+
+The closed loop x' = F(t, x) is split as F = L x + N(t, x) with L a constant matrix, the
+Jacobian dF/dx at a reference state (campaign.py: the target at rest, on the sliding surface).
+The linear part is integrated exactly through the phi functions of hL, the remainder N by the
+four-stage scheme of Cox & Matthews (2002, J. Comput. Phys. 176, 430-455, Eq. 26-29), written
+with phi functions as in Kassam & Trefethen (2005, SIAM J. Sci. Comput. 26, 1214-1233):
+
+    a  = phi0(hL/2) u + h/2 phi1(hL/2) N(u, t)
+    b  = phi0(hL/2) u + h/2 phi1(hL/2) N(a, t + h/2)
+    c  = phi0(hL/2) a + h/2 phi1(hL/2) (2 N(b, t + h/2) - N(u, t))
+    u+ = phi0(hL) u + h [f1 N(u, t) + f2 (N(a, t + h/2) + N(b, t + h/2)) + f3 N(c, t + h)]
+
+    f1 = phi1 - 3 phi2 + 4 phi3,  f2 = 2 phi2 - 4 phi3,  f3 = 4 phi3 - phi2   (at hL),
+
+    phi0(z) = e^z,  phi_k(z) = (phi_{k-1}(z) - 1/(k-1)!) / z.
+
+Why: with the paper's boundary layer, dF/dx has the eigenvalue -xi/delta (0.2 1/s) whatever the
+state inside the layer; an explicit method's step is bounded by it (about 11 s for Bosh3), while
+ETDRK4 treats it exactly and its step is set by the slow dynamics (libration at ~2W, the
+sliding gain c). The phi functions come from one matrix exponential of an augmented matrix
+(Al-Mohy & Higham 2011, Theorem 2.1) and need no inverse of L, which is singular here.
+The scheme is exact when N is constant; it is fourth order for smooth N. Its stability needs
+N's Jacobian dF/dx - L to be small against 1/h: true inside the boundary layer; outside it (the
+initial transient, where the law saturates) the campaign takes small steps (`start_dt_s`).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+#: Taylor degree of `expm` on the scaled matrix (||A / 2^s||_1 <= 1/2): truncation 2^-17 / 16!
+#: = 4e-19 relative.
+TAYLOR_DEGREE = 16
+
+
+def expm(a: jax.Array) -> jax.Array:
+    """e^A by scaling and squaring with a Taylor polynomial (Moler & Van Loan 2003, method 3):
+    e^A = (T_16(A / 2^s))^(2^s), s the smallest integer with ||A||_1 / 2^s <= 1/2.
+
+    Written here instead of `jax.scipy.linalg.expm` (Pade of five degrees behind conditionals)
+    because it compiles in a fraction of the time (measured: benchmarks/montecarlo.py --solvers)
+    and this use needs no more: a few small matrices per campaign batch."""
+    norm = jnp.max(jnp.sum(jnp.abs(a), axis=0))
+    s = jnp.maximum(0.0, jnp.ceil(jnp.log2(jnp.maximum(norm, 1e-300) / 0.5))).astype(jnp.int32)
+    scaled = a / 2.0**s
+    eye = jnp.eye(a.shape[0], dtype=a.dtype)
+    e = jax.lax.fori_loop(
+        0, TAYLOR_DEGREE, lambda i, e: eye + scaled @ e / (TAYLOR_DEGREE - i), eye
+    )  # Horner: I + A/1 (I + A/2 (... (I + A/16)))
+    return jax.lax.fori_loop(0, s, lambda _, e: e @ e, e)
+
+
+def phi_functions(a: jax.Array, order: int = 3) -> list[jax.Array]:
+    """[phi0(A), ..., phi_order(A)] for a square matrix A, from the exponential of
+
+        [[A, I, 0, ...], [0, 0, I, ...], ..., [0, ..., 0]]   (order + 1 blocks),
+
+    whose first block row is [e^A, phi1(A), ..., phi_order(A)] (Al-Mohy & Higham 2011)."""
+    n = a.shape[0]
+    size = n * (order + 1)
+    big = jnp.zeros((size, size), dtype=a.dtype).at[:n, :n].set(a)
+    eye = jnp.eye(n, dtype=a.dtype)
+    for k in range(order):
+        big = big.at[k * n : (k + 1) * n, (k + 1) * n : (k + 2) * n].set(eye)
+    top = expm(big)[:n]
+    return [top[:, k * n : (k + 1) * n] for k in range(order + 1)]
+
+
+def etdrk4_coefficients(lin: jax.Array, h) -> tuple[jax.Array, ...]:
+    """(E, E2, Q, f1, f2, f3) of the Cox-Matthews step for the linear part ``lin`` and step ``h``:
+    E = phi0(hL), E2 = phi0(hL/2), Q = h/2 phi1(hL/2), f_i = h * (the combinations above)."""
+    e, p1, p2, p3 = phi_functions(h * lin)
+    e2, q1 = phi_functions(0.5 * h * lin, order=1)
+    return (
+        e,
+        e2,
+        0.5 * h * q1,
+        h * (p1 - 3 * p2 + 4 * p3),
+        h * (2 * p2 - 4 * p3),
+        h * (4 * p3 - p2),
+    )
+
+
+def etdrk4_step(field, lin, coeffs, t, u, h):
+    """One ETDRK4 step of u' = field(t, u) = lin u + N(t, u) from t to t + h."""
+    e, e2, q, f1, f2, f3 = coeffs
+
+    def nonlinear(s, y):
+        return field(s, y) - lin @ y
+
+    nu = nonlinear(t, u)
+    a = e2 @ u + q @ nu
+    na = nonlinear(t + 0.5 * h, a)
+    b = e2 @ u + q @ na
+    nb = nonlinear(t + 0.5 * h, b)
+    c = e2 @ a + q @ (2 * nb - nu)
+    nc = nonlinear(t + h, c)
+    return e @ u + f1 @ nu + f2 @ (na + nb) + f3 @ nc
+
+
+def etdrk4_solve(field, lin, x0, ts, segments):
+    """States at ``ts`` from ETDRK4 steps on the fixed grid of `campaign.fixed_grid` (segments of
+    equal output intervals, each cut into ``k`` equal steps). The phi matrices of every step size
+    are computed once, before the time loop; one traced step serves all segments (a short
+    compilation)."""
+    ts = jnp.asarray(ts)
+    firsts, counts, substeps = (np.asarray(v) for v in zip(*segments, strict=True))
+    segment = np.repeat(np.arange(len(segments)), counts)  # segment of each output interval
+    ks = jnp.asarray(substeps[segment])
+    hs = (ts[firsts + 1] - ts[firsts]) / substeps
+    coeffs = jax.vmap(etdrk4_coefficients, in_axes=(None, 0))(lin, hs)
+
+    def interval(y, inputs):
+        t0, k, s = inputs
+        h = hs[s]
+        c = tuple(m[s] for m in coeffs)
+        y = jax.lax.fori_loop(0, k, lambda j, y: etdrk4_step(field, lin, c, t0 + j * h, y, h), y)
+        return y, y
+
+    _, ys = jax.lax.scan(interval, x0, (ts[:-1], ks, jnp.asarray(segment)))
+    return jnp.concatenate([x0[None], ys])
