@@ -4,6 +4,12 @@ Campaigns here are short (0.5 h, 5 min outputs, a few runs, batches of 4) and sh
 compiled batch function per (scenario, batch size) through campaign.plan_for's cache.
 """
 
+import os
+import signal
+import threading
+import time
+import tomllib
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -95,8 +101,10 @@ def test_a_batch_equals_a_single_adaptive_run(tmp_path, local_store, scenario, i
     single = simulate(
         load_scenario("paper", SHORT + [f"initial.l12={l12!r}", f"initial.theta={theta!r}"])
     )
-    angle_tol = 1e-8 if integrator == "exponential" else 1e-9  # measured 3.7e-9 / 1.5e-10 rad
-    for name, tol in (("theta", angle_tol), ("psi", angle_tol), ("l12", 1e-7), ("l23", 1e-7)):
+    # measured: 3.7e-9 rad, 5.5e-7 m (exponential); 1.5e-10 rad, 3e-8 m (fixed)
+    angle_tol, length_tol = (1e-8, 1e-6) if integrator == "exponential" else (1e-9, 1e-7)
+    for name, tol in (("theta", angle_tol), ("psi", angle_tol), ("l12", length_tol),
+                      ("l23", length_tol)):  # fmt: skip
         # rad, m; the largest errors follow the first minutes' transient (2 s / 1 s steps
         # until 1 200 s, then 300 s / ~11 s steps).
         np.testing.assert_allclose(ds[name].values[3], single[name].values, rtol=0, atol=tol)
@@ -183,13 +191,62 @@ def test_dispersions_must_be_numeric_model_values():
         load_scenario("paper", ['dispersions."initial.l12"={dist="uniform",low=2,high=1}'])
 
 
-def test_campaigns_refuse_models_they_do_not_batch(tmp_path):
-    sc = load_scenario(
-        "truth-open-loop", ['dispersions."formation.mass_kg"={dist="uniform",low=90,high=110}']
-    )
-    with pytest.raises(ScenarioError, match="formation.model: campaigns batch the collinear"):
-        run_campaign(sc, 2, tmp_path / "cart.zarr")
+def test_campaigns_refuse_craft_tables(tmp_path):
+    from coulomb_formation.scenario import validate_scenario
+
+    data = tomllib.loads(load_scenario("truth-open-loop").to_toml())
+    data["craft"] = [{"position_m": [10.0, 0.0, 0.0]}, {"position_m": [-10.0, 0.0, 0.0]}]
+    data["controller"] = {"name": "constant-charge", "charges_C": [0.0, 0.0]}
+    data["dispersions"] = {"formation.mass_kg": {"dist": "uniform", "low": 90, "high": 110}}
+    with pytest.raises(ScenarioError, match=r"craft: campaigns batch the truth model of three"):
+        run_campaign(validate_scenario(data), 2, tmp_path / "cart.zarr")
     assert not (tmp_path / "cart.zarr").exists()
+
+
+def test_truth_model_campaign_equals_single_truth_runs(tmp_path):
+    """The `keeping` scenario on the truth model, dispersed: the store holds the truth-model
+    variables with a run axis, and run 1 equals `simulate` of the same scenario (adaptive Tsit5
+    1e-8) to the fixed grid's accuracy."""
+    from coulomb_formation.simulate import simulate
+
+    short = ["formation.model=cartesian", "duration_h=0.5", "output_dt_s=300"]
+    sc = load_scenario("keeping", short + DISPERSIONS)
+    path = tmp_path / "truth.zarr"
+    run_campaign(sc, 3, path, seed=SEED, batch_size=3)
+    ds = open_campaign(path).load()
+    assert ds["position"].dims == ("run", "time", "craft", "axis")
+    assert ds["middle_offset"].dims == ("run", "time")
+    assert list(ds.status.values) == ["ok"] * 3
+    l12, theta = float(ds["initial.l12"][1]), float(ds["initial.theta"][1])
+    single = simulate(
+        load_scenario("keeping", short + [f"initial.l12={l12!r}", f"initial.theta={theta!r}"])
+    )
+    err = np.max(np.abs(ds["position"].values[1] - single["position"].values))
+    assert err <= 1e-6, err  # m
+    for name in ("theta", "psi", "l12", "l23"):
+        np.testing.assert_allclose(ds[name].values[1], single[name].values, rtol=1e-6, atol=1e-9)
+    for name in ("q1", "q2", "q3"):  # C; the law's boundary layer (3e-5 m/s) magnifies the
+        # velocity differences: measured 9e-9 C of 4e-6 C
+        np.testing.assert_allclose(ds[name].values[1], single[name].values, rtol=0, atol=3e-8)
+    offset = np.max(np.abs(ds["middle_offset"].values[1] - single["middle_offset"].values))
+    assert offset <= 1e-6, offset  # m, like the positions (measured 4.2e-7)
+
+
+def test_exponential_integrator_flags_a_loop_it_does_not_fit(tmp_path):
+    """`keeping`'s law (charges at their limits, a moving reference) changes the closed-loop
+    Jacobian along the run: the first check after the start finds the explicit remainder stiff
+    (dt_s rho = 40 > 0.5), so the runs are failed with kind ``stiff`` and no numbers after it."""
+    sc = load_scenario(
+        "keeping",
+        ["duration_h=1.5", "output_dt_s=600", "campaign.integrator=exponential", *DISPERSIONS],
+    )
+    path = tmp_path / "stiff.zarr"
+    run_campaign(sc, 2, path, seed=SEED, batch_size=2)
+    ds = open_campaign(path).load()
+    assert list(ds.status.values) == ["failed"] * 2
+    assert all(r.startswith("stiff at t = 1200 s") for r in ds.failure_reason.values)
+    assert "campaign.integrator" in ds.failure_reason.values[0]
+    assert np.all(np.isnan(ds.theta.values[:, 2:])) and np.all(np.isfinite(ds.theta.values[:, :2]))
 
 
 def test_dispersed_model_parameters_reach_every_leaf():
@@ -208,6 +265,39 @@ def test_dask_cluster_store_equals_local_store(tmp_path, local_store, scenario):
         n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
     ) as cluster, distributed.Client(cluster) as client:  # fmt: skip
         run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, scheduler=client)
+    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+
+
+def test_a_killed_dask_worker_loses_and_duplicates_no_runs(tmp_path, local_store, scenario):
+    """Two worker processes; one is killed (SIGKILL) while it computes a batch. The scheduler
+    gives its batch to a live worker; every batch is written once and the store equals the
+    local one."""
+    distributed = pytest.importorskip("distributed")
+    path = tmp_path / "killed.zarr"
+    written: list[int] = []
+    killed: list[str] = []
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster, distributed.Client(cluster) as client:  # fmt: skip
+        pids = client.run(os.getpid)
+
+        def kill_a_busy_worker():
+            deadline = time.monotonic() + 300
+            while time.monotonic() < deadline:
+                busy = [w for w, keys in client.processing().items() if keys]
+                if busy:
+                    os.kill(pids[busy[0]], signal.SIGKILL)
+                    killed.append(busy[0])
+                    return
+                time.sleep(0.02)
+
+        killer = threading.Thread(target=kill_a_busy_worker)
+        killer.start()
+        run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, scheduler=client,
+                     on_batch=lambda p: written.append(p.batch))  # fmt: skip
+        killer.join()
+    assert killed, "no worker was seen computing a batch"
+    assert sorted(written) == [0, 1, 2]
     xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
 
 

@@ -16,18 +16,22 @@ leaves of the `ClosedLoop` pytree and of x0, and one ``jax.jit(jax.vmap(...))`` 
 campaign solves the batch. Keys whose value changes the program (solver, controller.name, ...)
 cannot be dispersed. Three integrators (scenario ``[campaign]``):
 
-* ``exponential`` (default): ETDRK4 (`exponential.etdrk4_solve`) on one time grid shared by all
-  runs: the closed-loop Jacobian at the target at rest (on the sliding surface, where the
-  boundary layer makes the loop stiff) is integrated exactly, the rest by four explicit stages;
-  ``start_dt_s`` (2 s) steps for the first ``start_s`` seconds (the transient, where the law
-  saturates and the frozen Jacobian does not hold), then ``dt_s`` (300 s). Every lane does the
-  same work, so vmap wastes nothing.
-* ``fixed``: an explicit Runge-Kutta method of diffrax on the same kind of grid: ``start_dt_s``
-  (1 s) steps for the first ``start_s`` seconds, then ``dt_s`` (default: 90 % of the method's
-  real-axis stability limit divided by the largest closed-loop Jacobian eigenvalue magnitude at
-  the nominal and extreme dispersed scenarios).
+* ``fixed`` (default): an explicit Runge-Kutta method of diffrax stepped on one time grid shared
+  by all runs: ``start_dt_s`` (1 s) steps for the first ``start_s`` seconds (the boundary-layer
+  transient), then ``dt_s`` (default: 90 % of the method's real-axis stability limit divided by
+  the largest closed-loop Jacobian eigenvalue magnitude at the nominal and extreme dispersed
+  scenarios). Every lane does the same work, so vmap wastes nothing.
+* ``exponential`` (the `paper` scenario's choice): ETDRK4 (`exponential.etdrk4_solve`) on the
+  same kind of grid: the closed-loop Jacobian L at the target at rest (on the sliding surface,
+  where the boundary layer makes the loop stiff) is integrated exactly, the rest by four explicit
+  stages; ``start_dt_s`` (2 s) steps for the first ``start_s`` seconds (where the law saturates
+  and L does not hold), then ``dt_s`` (300 s). Valid while dF/dx stays close to L: checked about
+  once an hour along each run (fault ``stiff`` otherwise: `_exponential_solve`).
 * ``adaptive``: the scenario's ``[solver]`` (diffrax PID step control, `simulate.solve`) under
   vmap; lanes step in lockstep until the slowest finishes.
+
+The truth model (``formation.model = "cartesian"``) is batched the same way, its three craft
+placed from the dispersed ``[initial]`` state inside the batch.
 
 benchmarks/montecarlo.py measures all three (README, "Monte Carlo").
 
@@ -61,8 +65,9 @@ import numpy as np
 import xarray as xr
 
 from coulomb_formation import __version__
-from coulomb_formation.exponential import etdrk4_solve
+from coulomb_formation.exponential import etdrk4_solve, remainder_stiffness
 from coulomb_formation.faults import FaultKind, fault_margins
+from coulomb_formation.models.conversions import reduced_to_cartesian
 from coulomb_formation.scenario import (
     NormalDispersion,
     Scenario,
@@ -71,7 +76,16 @@ from coulomb_formation.scenario import (
     split_key,
     validate_scenario,
 )
-from coulomb_formation.simulate import closed_loop, integrate, output_times, outputs, to_dataset
+from coulomb_formation.simulate import (
+    cartesian_dataset,
+    cartesian_loop,
+    cartesian_outputs,
+    closed_loop,
+    integrate,
+    output_times,
+    outputs,
+    to_dataset,
+)
 
 FIXED_METHODS = {
     "bosh3": diffrax.Bosh3,
@@ -88,6 +102,10 @@ FIXED_GRID = ("fixed", "exponential")
 #: benchmarks/montecarlo.py --solvers: final-state errors ~1e-9 rad against the 1e-6 required).
 EXPONENTIAL_START_DT_S, EXPONENTIAL_DT_S = 2.0, 300.0
 FIXED_START_DT_S = 1.0
+
+#: Largest dt_s rho(dF/dx - L) accepted along an exponential run (measured: 0.005 for the paper
+#: scenario, 40 for `keeping`, whose charge limits and moving reference change the Jacobian).
+STIFF_REMAINDER_LIMIT = 0.5
 
 #: Fraction of the explicit stability limit used by the default fixed step.
 STABILITY_SAFETY = 0.9
@@ -144,7 +162,11 @@ def _with_value(scenario: Scenario, key: str, value: float) -> Scenario:
 
 
 def _partition(scenario: Scenario):
-    loop = closed_loop(scenario)
+    """The (loop, reduced x0) pytree split into array leaves and the static rest; the truth
+    model's craft are placed from x0 inside the batch (`reduced_to_cartesian`), so that
+    ``initial.*`` keys can be dispersed on both models."""
+    cartesian = scenario.formation.model == "cartesian"
+    loop = cartesian_loop(scenario) if cartesian else closed_loop(scenario)
     x0 = jnp.asarray(scenario.initial.as_list())
     dyn, static = eqx.partition((loop, x0), eqx.is_array)
     leaves, treedef = jax.tree_util.tree_flatten(dyn)
@@ -176,10 +198,11 @@ class Plan:
     """Everything that defines a campaign's compiled batch: fixed for the whole campaign."""
 
     def __init__(self, scenario: Scenario, batch_size: int | None = None):
-        if scenario.formation.model != "collinear":
+        self.cartesian = scenario.formation.model == "cartesian"
+        if self.cartesian and scenario.craft:
             raise ScenarioError(
-                f"formation.model: campaigns batch the collinear model only, not "
-                f"{scenario.formation.model!r} (the Cartesian truth model is not batched yet)"
+                "craft: campaigns batch the truth model of three craft placed from [initial], "
+                "not [[craft]] tables"
             )
         self.scenario = scenario
         self.batch_size = int(batch_size or scenario.campaign.batch_size)
@@ -208,6 +231,13 @@ class Plan:
                 EXPONENTIAL_START_DT_S if exponential else FIXED_START_DT_S
             )
             self.segments = fixed_grid(self.ts, cfg.start_s, start_dt, self.dt_s)
+        #: Output samples where the exponential integrator's assumption is checked: about one
+        #: per hour after the start (`_exponential_solve`).
+        self.stiffness_checks: tuple[int, ...] = ()
+        if cfg.integrator == "exponential":
+            after = np.flatnonzero(self.ts >= cfg.start_s)
+            every = max(1, round(3600.0 / scenario.output_dt_s))
+            self.stiffness_checks = tuple(int(i) for i in after[::every])
 
     def _locate(self, key: str) -> list[Target]:
         nominal = _nominal_value(self.scenario, key)
@@ -332,11 +362,13 @@ def spectral_radius(plan: Plan, values: np.ndarray) -> np.ndarray:
 
     def one(leaves):
         loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(plan.treedef, leaves), plan.static)
-        jac = jax.jacfwd(lambda y: loop(0.0, y))
-        return jnp.stack([jac(x0), jac(at_rest(loop))])
+        y0 = reduced_to_cartesian(x0) if plan.cartesian else x0
+        field = _flat_field(loop, y0.shape)
+        jac = jax.jacfwd(lambda y: field(0.0, y))
+        return jnp.stack([jac(y0.ravel()), jac(_rest_state(loop, plan.cartesian).ravel())])
 
     jacs = np.asarray(jax.jit(jax.vmap(one))(plan.batch_inputs(values)))
-    jacs = jacs.reshape(-1, 8, 8)
+    jacs = jacs.reshape(-1, jacs.shape[-1], jacs.shape[-1])
     ok = np.all(np.isfinite(jacs), axis=(1, 2))
     return np.abs(np.linalg.eigvals(jacs[ok])).max(axis=1) if ok.any() else np.array([np.nan])
 
@@ -390,11 +422,53 @@ def fixed_grid_solve(loop, x0, ts, segments, method: str):
     return jnp.concatenate(out)
 
 
+def _finite(ys):
+    """(T,) True where every element of the state sample ys[i] is finite."""
+    return jnp.all(jnp.isfinite(ys.reshape(ys.shape[0], -1)), axis=-1)
+
+
+def _flat_field(loop, shape):
+    """dx/dt of ``loop`` on the flattened state (ETDRK4 works with vectors)."""
+    return lambda t, v: loop(t, v.reshape(shape)).ravel()
+
+
+def _rest_state(loop, cartesian: bool) -> jax.Array:
+    """The target at rest, as the model's state (three craft on the target line if Cartesian)."""
+    rest = at_rest(loop)
+    return reduced_to_cartesian(rest) if cartesian else rest
+
+
+def _exponential_solve(plan: Plan, loop, y0, ts):
+    """ETDRK4 states at ts, and the first sample after the last good check if an hourly check
+    (after ``start_s``) finds dt_s rho(dF/dx - L) > `STIFF_REMAINDER_LIMIT` (len(ts) if none):
+    the explicit part is stiff there and the states from then on are not trusted
+    (`exponential.remainder_stiffness`)."""
+    field, rest = _flat_field(loop, y0.shape), _rest_state(loop, plan.cartesian)
+    jac = jax.jacfwd(lambda y: field(0.0, y))
+    lin = jac(rest.ravel())
+    ys = etdrk4_solve(field, lin, y0.ravel(), ts, plan.segments).reshape(-1, *y0.shape)
+    checks = jnp.asarray(plan.stiffness_checks)
+    if not plan.stiffness_checks:
+        return ys, jnp.asarray(ts.shape[0])
+    rho = jax.vmap(lambda t, y: remainder_stiffness(jac_at(field, t, y), lin))(
+        ts[checks], ys[checks].reshape(len(plan.stiffness_checks), -1)
+    )
+    bad = ~(float(plan.dt_s or 0.0) * rho <= STIFF_REMAINDER_LIMIT)  # NaN counts as bad
+    j = jnp.argmax(bad)
+    since = jnp.where(j > 0, checks[jnp.maximum(j - 1, 0)] + 1, checks[0])  # last good check
+    return ys, jnp.where(jnp.any(bad), since, ts.shape[0])
+
+
+def jac_at(field, t, y):
+    """dF/dx at (t, y)."""
+    return jax.jacfwd(lambda v: field(t, v))(y)
+
+
 def _first_failure(loop, ts, ys):
     """Index of the first sample that is non-finite or outside the run's fault limits
     (collision, escape, singularity: `faults.fault_margins`), len(ts) if none, and its
     `FaultKind` code (0 if none). The fixed grid has no events: faults are found at samples."""
-    bad_value = ~jnp.all(jnp.isfinite(ys), axis=-1)
+    bad_value = ~_finite(ys)
     margins = jax.vmap(lambda y: fault_margins(loop, y))(ys)
     outside = jnp.any(margins <= 0, axis=-1) & ~bad_value
     bad = bad_value | outside
@@ -421,24 +495,32 @@ def _make_batch_fn(plan: Plan):
         for i, value in zip(varying, dispersed, strict=True):
             leaves[i] = value
         loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(treedef, leaves), static)
+        y0 = reduced_to_cartesian(x0) if plan.cartesian else x0
         if plan.integrator in FIXED_GRID:
             if plan.integrator == "exponential":
-                ys = etdrk4_solve(loop, jax.jacfwd(lambda y: loop(0.0, y))(at_rest(loop)), x0,
-                                  ts, plan.segments)  # fmt: skip
+                ys, stiff_at = _exponential_solve(plan, loop, y0, ts)
             else:
-                ys = fixed_grid_solve(loop, x0, ts, plan.segments, method)
+                ys = fixed_grid_solve(loop, y0, ts, plan.segments, method)
             code = jnp.asarray(0)
             steps = jnp.asarray(sum(n * k for _, n, k in plan.segments))
             first, kind = _first_failure(loop, ts, ys)
+            if plan.integrator == "exponential":
+                stiff = stiff_at < first
+                first = jnp.minimum(first, stiff_at)
+                kind = jnp.where(stiff, FaultKind.STIFF, kind).astype(jnp.int32)
             t_end = ts[jnp.minimum(first, ts.shape[0] - 1)]
         else:  # the events of `solve` stop each run at its own fault (docs/errors.md)
-            out = integrate(loop, x0, ts, plan.scenario)
+            out = integrate(loop, y0, ts, plan.scenario)
             ys, code, steps, kind, t_end = out.ys, out.result, out.steps, out.status, out.t_end
-            first = jnp.sum(jnp.all(jnp.isfinite(ys), axis=-1))
+            first = jnp.sum(_finite(ys))
         valid = jnp.arange(ts.shape[0]) < first
-        ys = jnp.where(valid[:, None], ys, jnp.nan)
-        u, forces, ok, q = outputs(loop, ts, ys)
-        return ys, u, forces, ok & valid, q, code, steps, t_end, kind
+        ys = jnp.where(valid.reshape(-1, *[1] * (ys.ndim - 1)), ys, jnp.nan)
+        if plan.cartesian:
+            q, (xs, u, forces, ok, offset) = cartesian_outputs(loop, ts, ys)
+            truth = (ys, offset)
+        else:
+            xs, (u, forces, ok, q), truth = ys, outputs(loop, ts, ys), ()
+        return xs, u, forces, ok & valid, q, code, steps, t_end, kind, truth
 
     return jax.jit(jax.vmap(one))
 
@@ -460,6 +542,10 @@ def _reason(kind: int, t_end: float, code: int) -> str:
     if kind == FaultKind.COMPLETED:
         return ""
     text = f"{FaultKind(kind).label} at t = {t_end:g} s"
+    if kind == FaultKind.STIFF:
+        text += (
+            ' (the exponential integrator does not fit this loop: campaign.integrator = "fixed")'
+        )
     if kind in (FaultKind.MAX_STEPS, FaultKind.DT_MIN, FaultKind.SOLVER_ERROR):
         text += f" (solver: {diffrax.RESULTS._index_to_message[code].splitlines()[0]})"  # type: ignore[attr-defined]
     return text
@@ -477,7 +563,7 @@ def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) ->
         np.stack([values[k] for k in plan.keys], axis=1) if plan.keys else np.zeros((len(runs), 0))
     )
     result = jax.device_get(fn(plan.dispersed_inputs(table)))
-    ys, u, forces, ok, q, code, steps, t_end, kind = result
+    ys, u, forces, ok, q, code, steps, t_end, kind, truth = result
     failed = np.asarray(kind) != FaultKind.COMPLETED
     reasons = [
         _reason(int(kd), float(t), int(c)) for kd, t, c in zip(kind, t_end, code, strict=True)
@@ -490,6 +576,7 @@ def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) ->
         "forces": forces,
         "realizable": ok,
         "q": q,
+        "truth": truth,
         "steps": np.asarray(steps, dtype=np.int64),
         "status": np.where(failed, STATUS_FAILED, STATUS_OK).astype(object),
         "failure_reason": np.asarray(reasons, dtype=object),
@@ -503,15 +590,13 @@ _RUN_VARS_EXTRA = ("status", "failure_reason", "solver_steps")
 
 def _batch_dataset(plan: Plan, res: dict[str, Any], n_runs: int) -> xr.Dataset:
     keep = res["runs"] < n_runs
-    ds = to_dataset(
-        plan.scenario,
-        plan.ts,
-        res["ys"][keep],
-        res["u"][keep],
-        res["forces"][keep],
-        res["realizable"][keep],
-        res["q"][keep],
-    )
+    reduced = [res[k][keep] for k in ("ys", "u", "forces", "realizable", "q")]
+    if plan.cartesian:
+        states, offset = (v[keep] for v in res["truth"])
+        ds = cartesian_dataset(plan.scenario, plan.ts, states, reduced[-1],
+                               (reduced[0], *reduced[1:4], offset))  # fmt: skip
+    else:
+        ds = to_dataset(plan.scenario, plan.ts, *reduced)
     ds.attrs = {}
     for key, values in res["values"].items():
         ds[key] = ("run", values[keep], {"long_name": f"dispersed value of {key}"})
@@ -539,6 +624,7 @@ def _create_store(path: Path, plan: Plan, seed: int, n_runs: int) -> None:
         "forces": np.zeros((1, n_t, 3)),
         "realizable": np.zeros((1, n_t), dtype=bool),
         "q": np.zeros((1, n_t, 3)),
+        "truth": (np.zeros((1, n_t, 3, 6)), np.zeros((1, n_t))) if plan.cartesian else (),
         "steps": np.zeros(1, dtype=np.int64),
         "status": np.array([STATUS_PENDING], dtype=object),
         "failure_reason": np.array([""], dtype=object),
@@ -598,7 +684,8 @@ def _write_batch(path: Path, plan: Plan, res: dict[str, Any], n_runs: int, batch
     ds = _batch_dataset(plan, res, n_runs)
     start = batch * plan.batch_size
     region = {"run": slice(start, start + ds.sizes["run"])}
-    ds.drop_vars("time").to_zarr(path, region=region, consolidated=False)
+    fixed = [c for c in ("time", "craft", "axis") if c in ds.coords]  # written at creation
+    ds.drop_vars(fixed).to_zarr(path, region=region, consolidated=False)
     flag = xr.Dataset({"batch_done": ("batch", np.ones(1, dtype="i1"))})
     flag.to_zarr(path, region={"batch": slice(batch, batch + 1)}, consolidated=False)
 

@@ -23,6 +23,10 @@ sliding gain c). The phi functions come from one matrix exponential of an augmen
 The scheme is exact when N is constant; it is fourth order for smooth N. Its stability needs
 N's Jacobian dF/dx - L to be small against 1/h: true inside the boundary layer; outside it (the
 initial transient, where the law saturates) the campaign takes small steps (`start_dt_s`).
+`remainder_stiffness` bounds rho(dF/dx - L) so that a campaign can check this along each run: a
+law whose Jacobian changes along the trajectory (charges at their limits, a moving reference)
+breaks it, and ETDRK4 then gives wrong numbers without any sign of trouble (measured on the
+`keeping` scenario: 9 m errors at 300 s steps).
 """
 
 from __future__ import annotations
@@ -122,3 +126,16 @@ def etdrk4_solve(field, lin, x0, ts, segments):
 
     _, ys = jax.lax.scan(interval, x0, (ts[:-1], ks, jnp.asarray(segment)))
     return jnp.concatenate([x0[None], ys])
+
+
+def remainder_stiffness(jacobian: jax.Array, lin: jax.Array, squarings: int = 4) -> jax.Array:
+    """An upper bound of the spectral radius of D = dF/dx - L, the Jacobian of the part that
+    ETDRK4 integrates explicitly (Gelfand: rho(D) <= ||D^k||^(1/k) for every k and norm, equal in
+    the limit k -> inf). With k = 2^squarings = 16 the 1-norm's overestimate from rows in
+    different units shrinks to its 16th root (a factor 1.6 for a norm 1 700 times rho)."""
+    d = jacobian - lin
+    scale = jnp.max(jnp.sum(jnp.abs(d), axis=0))
+    m = d / jnp.where(scale > 0, scale, 1.0)
+    for _ in range(squarings):
+        m = m @ m
+    return scale * jnp.max(jnp.sum(jnp.abs(m), axis=0)) ** (0.5**squarings)

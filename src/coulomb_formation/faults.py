@@ -14,6 +14,7 @@ max_steps          5     the integrator used ``solver.max_steps`` steps
 dt_min             6     the step size fell below ``solver.min_step_s`` (finite but stiff/singular)
 solver_error       7     any other diffrax failure
 controller_error   8     the user's control law raised a Python exception (traced or in a callback)
+stiff              9     a campaign's exponential integrator: dF/dx left the frozen Jacobian
 =================  ====  ===========================================================================
 
 Collision, escape and singularity are diffrax `Event`s whose condition functions are continuous
@@ -51,6 +52,7 @@ class FaultKind(enum.IntEnum):
     DT_MIN = 6
     SOLVER_ERROR = 7
     CONTROLLER_ERROR = 8
+    STIFF = 9
 
     @property
     def label(self) -> str:

@@ -242,19 +242,20 @@ _STRUCTURAL_KEYS = (
 class Campaign(_Section):
     """Monte Carlo settings (campaign.py). Defaults chosen by benchmarks/montecarlo.py.
 
-    ``integrator = "exponential"`` (default): ETDRK4 (exponential.py) on a fixed time grid shared
-    by all runs of a batch (no lockstep waste under vmap), the closed-loop Jacobian at the target
-    integrated exactly: steps of ``start_dt_s`` (None: 2 s) for the first ``start_s`` (the
-    initial transient of the boundary layer, where the law saturates), then ``dt_s`` (None:
-    300 s, at most ``output_dt_s``). ``"fixed"``: explicit Runge-Kutta ``method`` on the same
-    kind of grid, ``start_dt_s`` None: 1 s, ``dt_s`` None: 90 % of the method's explicit
-    stability limit for the closed loop. ``"adaptive"``: the scenario's ``[solver]`` (diffrax
-    PID step control), vmapped.
+    ``integrator = "fixed"`` (default): explicit Runge-Kutta ``method`` on a fixed time grid
+    shared by all runs of a batch (no lockstep waste under vmap): steps of ``start_dt_s`` (None:
+    1 s) for the first ``start_s`` (the initial transient of the boundary layer), then ``dt_s``
+    (None: 90 % of the method's explicit stability limit for the closed loop).
+    ``"exponential"``: ETDRK4 (exponential.py) on the same kind of grid, the closed-loop Jacobian
+    at the target integrated exactly, ``start_dt_s`` None: 2 s, ``dt_s`` None: 300 s (at most
+    ``output_dt_s``); for laws whose Jacobian stays that at the target (the paper's: the `paper`
+    scenario uses it), checked along each run (fault ``stiff`` otherwise, docs/errors.md).
+    ``"adaptive"``: the scenario's ``[solver]`` (diffrax PID step control), vmapped.
     Success (campaign-report): at the end |l12 - l12_d|, |l23 - l23_d| <= length_tol_m and
     |theta - theta_d|, |psi - psi_d| <= angle_tol_rad.
     """
 
-    integrator: Literal["exponential", "fixed", "adaptive"] = "exponential"
+    integrator: Literal["fixed", "exponential", "adaptive"] = "fixed"
     method: Literal["bosh3", "tsit5", "dopri5", "ralston", "heun"] = "bosh3"
     dt_s: PositiveFinite | None = None
     start_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1200.0

@@ -463,31 +463,33 @@ def cartesian_outputs(loop: CartesianLoop, ts, ys):
 
 def cartesian_dataset(scenario, ts, ys, q, reduced) -> xr.Dataset:
     """position, velocity (time, craft, axis), charge (time, craft); for three craft also the
-    reduced states and products/forces/charges of `to_dataset`, and middle_offset."""
+    reduced states and products/forces/charges of `to_dataset`, and middle_offset. A leading
+    run axis (a batch of runs, campaign.py) is kept as the dimension ``run``."""
+    lead: tuple[str, ...] = ("run", "time") if np.ndim(ys) == 4 else ("time",)
     if reduced is not None:
         xs, u, forces, ok, offset = (np.asarray(v) for v in reduced)
         ds = to_dataset(scenario, ts, xs, u, forces, ok, q)
         ds["middle_offset"] = (
-            "time",
+            lead,
             offset,
             {"units": "m", "long_name": "distance of craft 2 from the line through craft 1 and 3"},
         )
     else:
         ds = xr.Dataset(coords={"time": ("time", ts, {"units": "s"})})
         ds.attrs.update(run_attributes(scenario))
-    ds = ds.assign_coords(craft=np.arange(1, ys.shape[1] + 1), axis=list(cartesian.AXIS_NAMES))
+    ds = ds.assign_coords(craft=np.arange(1, ys.shape[-2] + 1), axis=list(cartesian.AXIS_NAMES))
     frame = "Hill frame (x radial, y along-track, z orbit normal)"
     ds["position"] = (
-        ("time", "craft", "axis"),
-        ys[:, :, :3],
+        (*lead, "craft", "axis"),
+        ys[..., :3],
         {"units": "m", "long_name": f"craft position, {frame}"},
     )
     ds["velocity"] = (
-        ("time", "craft", "axis"),
-        ys[:, :, 3:],
+        (*lead, "craft", "axis"),
+        ys[..., 3:],
         {"units": "m/s", "long_name": f"craft velocity relative to the rotating {frame}"},
     )
-    ds["charge"] = (("time", "craft"), q, {"units": "C", "long_name": "craft charge"})
+    ds["charge"] = ((*lead, "craft"), q, {"units": "C", "long_name": "craft charge"})
     ds.attrs["gravity"] = scenario.formation.gravity
     return ds
 
