@@ -8,7 +8,8 @@ Campaign: the `paper` scenario (24 h per run) with the dispersions of issue 5,
 initial.l12 ~ U(40.5, 41.5) m and initial.theta ~ N(0.1, 0.01) rad, outputs every 600 s.
 Each size runs as its own process (`python -m coulomb_formation montecarlo ...`): the wall time
 counts the whole process (imports, compilation, sampling, solving, writing the zarr store) and
-the peak memory is that process's ru_maxrss (os.wait4).
+the peak memory is that process's ru_maxrss (os.wait4). Each starts with an empty compilation
+cache (compilation_cache.py); the largest size then runs once more with the cache it filled.
 
 Accuracy: on a subsample of the 1 000-run store, the final theta, psi (rad) and l12, l23 (m) are
 compared with an independent tight solution (tests/reference/scipy_collinear.py, DOP853 at
@@ -43,13 +44,14 @@ SCIPY_CANDIDATES = [("RK45", 1e-5, 1e-7), ("DOP853", 1e-5, 1e-7), ("RK45", 1e-7,
                     ("DOP853", 1e-7, 1e-9), ("DOP853", 1e-9, 1e-11)]  # fmt: skip
 
 
-def run_campaign_process(runs: int, store: Path, seed: int = 0) -> tuple[float, float]:
-    """Whole-process wall time (s) and peak resident memory (MiB) of one CLI campaign."""
+def run_campaign_process(runs: int, store: Path, cache: Path, seed: int = 0) -> tuple[float, float]:
+    """Whole-process wall time (s) and peak resident memory (MiB) of one CLI campaign, with the
+    command's compilation cache in ``cache`` (empty: a cold start that fills it)."""
     cmd = [sys.executable, "-m", "coulomb_formation", "montecarlo", "paper", "--runs", str(runs),
            "--seed", str(seed), "--out", str(store)]  # fmt: skip
     for o in OVERRIDES:
         cmd += ["--set", o]
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), COULOMB_FORMATION_CACHE=str(cache))
     start = time.perf_counter()
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -173,12 +175,16 @@ def main() -> None:
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
-            store = Path(tmp) / f"mc{n}.zarr"
+            store, cache = Path(tmp) / f"mc{n}.zarr", Path(tmp) / f"cache{n}"
             print(f"coulomb montecarlo paper --runs {n} ({' '.join(OVERRIDES)})")
-            wall, rss = run_campaign_process(n, store)
+            wall, rss = run_campaign_process(n, store, cache)
             results[n] = (wall, rss)
             print(f"  {n} runs: {wall:.1f} s whole process = {n / wall:.0f} runs/s, "
-                  f"peak memory {rss:.0f} MiB")  # fmt: skip
+                  f"peak memory {rss:.0f} MiB (cold: empty compilation cache)")  # fmt: skip
+        n = args.sizes[-1]
+        print(f"again, with the compilation cache the first run filled (--runs {n})")
+        warm, _ = run_campaign_process(n, Path(tmp) / "warm.zarr", Path(tmp) / f"cache{n}")
+        print(f"  {n} runs: {warm:.1f} s whole process = {n / warm:.0f} runs/s (warm cache)")
         first = Path(tmp) / f"mc{args.sizes[0]}.zarr"
         (ang, length), best = accuracy_and_scipy(first, args.scipy_sample)
     print("\nsummary")
@@ -193,6 +199,7 @@ def main() -> None:
         sizes = sorted(results)
         ratio = results[sizes[-1]][1] / results[sizes[0]][1]
         print(f"  peak memory {sizes[-1]} / {sizes[0]} runs: {ratio:.2f}x")
+    print(f"  {n:6d} runs, warm compilation cache: {n / warm:7.1f} runs/s whole process")
     print(f"  accuracy (jax vs tight scipy): {ang:.1e} rad, {length:.1e} m")
 
 

@@ -2,6 +2,7 @@
 the paper's reduced-model parameters for the truth-model and analysis tests."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -11,6 +12,10 @@ from typer.testing import CliRunner
 from coulomb_formation.cli import app
 from coulomb_formation.constants import COULOMB_CONSTANT_PAPER, GEO_MEAN_MOTION
 from coulomb_formation.models.collinear import CollinearParams
+
+# The command's persistent compilation cache (compilation_cache.py) stays off in the tests, also
+# for the `coulomb` processes they start: every test compiles what it runs.
+os.environ["COULOMB_FORMATION_CACHE"] = "off"
 
 
 @pytest.fixture(scope="session")

@@ -20,6 +20,7 @@ from rich.table import Table
 from rich.text import Text
 from typer.core import TyperGroup
 
+from coulomb_formation.compilation_cache import enable_compilation_cache
 from coulomb_formation.errors import (
     EXIT_INTERRUPTED,
     EXIT_RUN_FAULT,
@@ -514,6 +515,7 @@ def _print_modes(title: str, modes) -> None:
 
 def main() -> None:
     """Entry point of the ``coulomb`` console script: exit codes as in docs/errors.md."""
+    enable_compilation_cache()
     try:
         code = app(standalone_mode=False)
     except CoulombError as exc:  # raised outside a subcommand (the group catches the rest)
