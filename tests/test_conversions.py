@@ -148,3 +148,27 @@ def test_truth_and_reduced_models_agree_over_a_short_horizon(model_runs):
     # the parting is the middle craft leaving the line, growing like t^3 at first
     assert offset[at[20]] / offset[at[10]] == pytest.approx(8.0, rel=0.1)
     assert d[at[60], 2:4].max() > 1e-3  # and it is real: the models do part
+
+
+def test_middle_craft_offset_state():
+    """The offset vector is perpendicular to the line 1-3, its norm is `middle_craft_offset`,
+    and its rate is the time derivative along the velocities (central differences)."""
+    from coulomb_formation.models.conversions import middle_craft_offset_state
+
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        y = rng.normal(size=(3, 6)) * np.array([30, 30, 30, 1e-2, 1e-2, 1e-2])
+        out = np.asarray(middle_craft_offset_state(jnp.asarray(y)))
+
+        def offset(r):
+            b = (r[2] - r[0]) / np.linalg.norm(r[2] - r[0])
+            d = r[1] - r[0]
+            return d - d.dot(b) * b
+
+        r = y[:, :3]
+        np.testing.assert_allclose(out[:3], offset(r), rtol=1e-12, atol=1e-12)
+        assert abs(out[:3] @ (r[2] - r[0])) < 1e-9
+        assert np.linalg.norm(out[:3]) == pytest.approx(float(middle_craft_offset(jnp.asarray(y))))
+        h = 1e-2
+        fd = (offset(r + h * y[:, 3:]) - offset(r - h * y[:, 3:])) / (2 * h)
+        np.testing.assert_allclose(out[3:], fd, rtol=1e-6, atol=1e-12)

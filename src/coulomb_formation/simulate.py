@@ -50,6 +50,7 @@ from coulomb_formation.models.conversions import (
     cartesian_to_reduced,
     length_accelerations_to_craft,
     middle_craft_offset,
+    middle_craft_offset_state,
     reduced_to_cartesian,
 )
 from coulomb_formation.models.disturbance import NoDisturbance, PaperDisturbance
@@ -82,11 +83,15 @@ class _ControlledModel(eqx.Module):
         """What the law sees of the state (the reduced state as it is)."""
         return state
 
+    def context_at(self, state):
+        """The law's context at ``state`` (the fixed one: the reduced model has no more to say)."""
+        return self.context
+
     def law_value(self, t, state):
         """What the law returns: charges in C or products (3,) in C^2; a Python exception in
         the law becomes `ControllerError`."""
         try:
-            return self.law(t, self.observe(state), self.context)
+            return self.law(t, self.observe(state), self.context_at(state))
         except Exception as exc:  # the user's code, while JAX traces it
             raise ControllerError(_exception_line(self.law, exc)) from exc
 
@@ -210,6 +215,12 @@ class CartesianLoop(_ControlledModel):
         """What the law sees: the reduced state of three craft, else the (N, 6) state."""
         return cartesian_to_reduced(y) if y.shape[0] == 3 else y
 
+    def context_at(self, y):
+        """The context with craft 2's offset from the line 1-3 and its rate (three craft)."""
+        if self.context.middle_offset is None:
+            return self.context
+        return eqx.tree_at(lambda c: c.middle_offset, self.context, middle_craft_offset_state(y))
+
     def pair_distances(self, y):
         """Centre distances |rho_i - rho_j| of every pair (faults.craft_pairs order), m."""
         r = y[:, :3]
@@ -259,6 +270,8 @@ def cartesian_loop(scenario: Scenario, law=None) -> CartesianLoop:
     """The truth model of ``scenario`` closed by its controller (or ``law``, a products law)."""
     entry = get_controller(scenario.controller.name)
     ctx = _control_context(scenario)
+    if scenario.n_craft == 3:
+        ctx = eqx.tree_at(lambda c: c.middle_offset, ctx, jnp.zeros(6), is_leaf=lambda v: v is None)
     return CartesianLoop(
         params=cartesian_params(scenario),
         context=ctx,

@@ -42,7 +42,10 @@ class ControlContext(eqx.Module):
     (rad, rad, m, m); settings: the controller's numeric settings from the scenario (a dict of
     arrays); disturbance: the disturbance model d(t) -> (4,) accelerations (use it only if the law
     is meant to know the disturbance); charge_limit_C: the largest |q_i| (C) each craft can hold
-    (3,), inf when unlimited.
+    (3,), inf when unlimited; middle_offset: on the truth model with three craft, craft 2's offset
+    from the line through craft 1 and 3 and its rate, (r_perp, r_perp') (6,) in m and m/s in the
+    Hill frame (`conversions.middle_craft_offset_state`), which the reduced state does not
+    contain; None on the reduced model, where craft 2 is on the line by construction.
     """
 
     params: CollinearParams
@@ -50,6 +53,7 @@ class ControlContext(eqx.Module):
     settings: dict
     disturbance: Callable = eqx.field(static=False)
     charge_limit_C: jax.Array = eqx.field(default_factory=lambda: jnp.full(3, jnp.inf))
+    middle_offset: jax.Array | None = None
 
 
 Law = Callable[[Any, jax.Array, ControlContext], jax.Array]

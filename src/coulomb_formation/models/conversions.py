@@ -71,12 +71,25 @@ def cartesian_to_reduced(y: Array) -> Array:
     return jnp.concatenate([config, rates])
 
 
-def middle_craft_offset(y: Array) -> Array:
-    """Distance (m) of craft 2 from the line through craft 1 and craft 3 (0 when collinear)."""
-    r1, r2, r3 = y[0, :3], y[1, :3], y[2, :3]
+def _offset_vector(positions: Array) -> Array:
+    """Craft 2 off the line 1-3 (m): d - (d . b) b, d = r2 - r1, b = (r3 - r1) / |r3 - r1|."""
+    r1, r2, r3 = positions[0], positions[1], positions[2]
     b = (r3 - r1) / jnp.linalg.norm(r3 - r1)
     d = r2 - r1
-    return jnp.linalg.norm(d - jnp.dot(d, b) * b)
+    return d - jnp.dot(d, b) * b
+
+
+def middle_craft_offset(y: Array) -> Array:
+    """Distance (m) of craft 2 from the line through craft 1 and craft 3 (0 when collinear)."""
+    return jnp.linalg.norm(_offset_vector(y[:, :3]))
+
+
+def middle_craft_offset_state(y: Array) -> Array:
+    """(r_perp, r_perp') (6,): craft 2's offset vector from the line 1-3 in the Hill frame (m)
+    and its exact time derivative along the craft velocities (jax.jvp), m/s."""
+    y = jnp.asarray(y, dtype=float)
+    offset, rate = jax.jvp(_offset_vector, (y[:, :3],), (y[:, 3:],))
+    return jnp.concatenate([offset, rate])
 
 
 def length_accelerations_to_craft(y: Array, d: Array) -> Array:
