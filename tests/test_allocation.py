@@ -141,3 +141,46 @@ def test_outward_demand_in_tension_costs_more_than_the_limit():
     held = allocate_charges(jnp.asarray(g), jnp.asarray(b), 10 * Q_MAX, True)
     assert bool(is_tension(held.products))
     assert np.abs(np.asarray(held.charges)).max() > Q_MAX
+
+
+@pytest.mark.parametrize(
+    "b, holds",
+    [
+        # inward (the gravity-gradient hold): the stiffest member within the limits is in tension
+        (-3 * GEO_MEAN_MOTION**2 * np.array([40.0, 30.0]) - 1e-6, True),
+        # outward on both (the compressive stretches of `keeping`): no member within the limits
+        # holds the middle craft, the stiffest one is still pushed off (c . u < 0)
+        (np.array([1e-6, 1e-6]), False),
+        (np.array([1.1e-6, 1.8e-6]), False),
+    ],
+)
+def test_stiffen_takes_the_stiffest_member_within_the_limits(b, holds):
+    """``stiffen``: the member of largest transverse stiffness c . u with every |q_i| <= q_max,
+    against a dense scan of the family (independent g, c and realizability)."""
+    from coulomb_formation.control.allocation import middle_stiffness_row
+
+    g = g_lengths(40.0, 30.0)
+    row = middle_stiffness_row(40.0, 30.0, COULOMB_CONSTANT_CODATA, 100.0, jnp.inf)
+    k = COULOMB_CONSTANT_CODATA / 100.0
+    c = -k * np.array([1 / 40.0**3, 0.0, 1 / 30.0**3])
+    u_p = np.linalg.lstsq(g, b, rcond=None)[0]
+    n = np.cross(g[0], g[1])
+    n /= np.linalg.norm(n)
+    s = np.linalg.norm(u_p)
+    alpha = s * np.tan(np.pi * (np.linspace(0, 1, 400_001)[1:-1] - 0.5))
+    u = u_p[None, :] + alpha[:, None] * n[None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q_sq = np.stack([u[:, 0] * u[:, 1] / u[:, 2], u[:, 0] * u[:, 2] / u[:, 1],
+                         u[:, 1] * u[:, 2] / u[:, 0]])  # fmt: skip
+    within = (u.prod(axis=1) > 0) & (np.abs(q_sq).max(0) <= Q_MAX**2)
+    best = float((u[within] @ c).max())
+
+    a = allocate_charges(jnp.asarray(g), jnp.asarray(b), Q_MAX, True, row, 0.0, True)
+    got = np.asarray(a.products)
+    assert float(a.fraction) >= 1 - 1e-9  # on the budget edge: J = 1 to rounding
+    assert np.abs(np.asarray(a.charges)).max() <= Q_MAX * (1 + 1e-9)
+    np.testing.assert_allclose(g @ got, b, rtol=1e-8)
+    assert float(c @ got) >= best - 1e-6 * abs(best)
+    assert (float(c @ got) > 0) == holds
+    plain = allocate_charges(jnp.asarray(g), jnp.asarray(b), Q_MAX, True, row, 0.0)
+    assert float(c @ got) > float(c @ np.asarray(plain.products))

@@ -115,7 +115,7 @@ def is_tension(u):
 
 
 def min_max_charge_member(
-    u_p, n, q_max, prefer_tension=True, stiffness_row=None, min_stiffness=0.0
+    u_p, n, q_max, prefer_tension=True, stiffness_row=None, min_stiffness=0.0, stiffen=False
 ):
     """alpha of the realizable member of u_p + alpha n whose largest |q_i| / q_max_i is smallest.
 
@@ -130,7 +130,9 @@ def min_max_charge_member(
     (`is_tension`) and, if ``stiffness_row`` c is given, a transverse stiffness c . u of at least
     ``min_stiffness`` (1/s^2; the boundary c . u = min_stiffness is one more candidate), when
     that member is within the limits (J <= 1) or no worse than the best of all; else the best
-    of all.
+    of all. Where ``stiffen`` is true (and c is given), instead the member of largest stiffness
+    c . u within the limits, if there is one: c . u is linear in alpha, so it lies on an edge of
+    the budget, a root of u_a u_b = q_max_i^2 u_c (q_i^2 = q_max_i^2), six more candidates.
     """
     p = u_p
     cands = []
@@ -152,18 +154,31 @@ def min_max_charge_member(
         cands.append(
             jnp.where(slope == 0, jnp.nan, (min_stiffness - stiffness_row @ p) / slope)[None]
         )
+        # the edges of the budget, q_i^2 = q_max_i^2: u_a u_b = q_max_i^2 u_c
+        for i, (a, b, c) in enumerate(_CHARGE_SQ):
+            qm2 = q_max[i] ** 2
+            cands.append(
+                _quadratic_roots(
+                    n[a] * n[b], p[a] * n[b] + n[a] * p[b] - qm2 * n[c], p[a] * p[b] - qm2 * p[c]
+                )
+            )
     alpha = jnp.concatenate(cands)
     u = p[None, :] + alpha[:, None] * n[None, :]
     cost = _normalised_charge_sq(u, q_max)
     cost = jnp.where(jnp.isnan(alpha), jnp.inf, cost)
+    best = jnp.argmin(cost)
     if prefer_tension:
         held = is_tension(u)
         if stiffness_row is not None:
             held = held & (u @ stiffness_row >= min_stiffness * (1 - 1e-9))
         tension_cost = jnp.where(held, cost, jnp.inf)
         affordable = jnp.min(tension_cost) <= jnp.maximum(1.0, jnp.min(cost))
-        cost = jnp.where(affordable, tension_cost, cost)
-    return alpha[jnp.argmin(cost)]
+        best = jnp.where(affordable, jnp.argmin(tension_cost), best)
+    if stiffness_row is not None:
+        within = cost <= 1.0 + 1e-9
+        stiffest = jnp.argmax(jnp.where(within, u @ stiffness_row, -jnp.inf))
+        best = jnp.where(stiffen & jnp.any(within), stiffest, best)
+    return alpha[best]
 
 
 class Allocation(eqx.Module):
@@ -197,21 +212,24 @@ def middle_stiffness_row(l12, l23, coulomb_constant, mass_kg, debye_length_m):
 
 
 def allocate_charges(
-    g_lengths, b, q_max, prefer_tension=True, stiffness_row=None, min_stiffness=0.0
+    g_lengths, b, q_max, prefer_tension=True, stiffness_row=None, min_stiffness=0.0, stiffen=False
 ):
     """Realizable charges within |q_i| <= q_max_i that give g_l u = b, or the best achievable.
 
     Among all products that give the demanded length accelerations b (the one-parameter family
     of `product_family`), take the realizable member whose largest |q_i| / q_max_i is smallest
     (`min_max_charge_member`; with ``prefer_tension``, one that keeps the middle craft pulled
-    toward both ends when that is affordable). If even that member exceeds a limit, scale all
+    toward both ends when that is affordable; with ``stiffen``, the one holding the middle craft
+    on the line most stiffly within the limits). If even that member exceeds a limit, scale all
     charges by 1/sqrt(J): the products, hence the achieved accelerations, are then the demanded
     ones times fraction = 1/J < 1, in the demanded direction, with the most-loaded craft at its
     limit.
     """
     q_max = jnp.broadcast_to(jnp.asarray(q_max, dtype=float), (3,))
     u_p, n = product_family(g_lengths, b)
-    alpha = min_max_charge_member(u_p, n, q_max, prefer_tension, stiffness_row, min_stiffness)
+    alpha = min_max_charge_member(
+        u_p, n, q_max, prefer_tension, stiffness_row, min_stiffness, stiffen
+    )
     u = u_p + alpha * n
     j = _normalised_charge_sq(u, q_max)
     q = charges_from_products(u)
