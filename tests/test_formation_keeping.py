@@ -1,4 +1,5 @@
-"""The flying controllers: ``smc-realizable`` and ``formation-keeping`` on the reduced model.
+"""The flying controllers: ``smc-realizable`` and ``formation-keeping`` on the reduced model,
+and ``keeping`` on the truth model (the middle craft kept on the line).
 
 The ``keeping`` scenario's targets (issue: last 6 h |psi| <= 0.01, |theta| <= 0.02 rad,
 |l - l_d| <= 0.5 m; charges realizable and within the 40 kV limit at every sample).
@@ -13,6 +14,8 @@ from coulomb_formation.constants import EPSILON_0
 from coulomb_formation.scenario import load_scenario, read_scenario_data, validate_scenario
 from coulomb_formation.simulate import closed_loop, simulate
 
+TRUTH = ["formation.model=cartesian"]
+
 Q_MAX = 4 * np.pi * EPSILON_0 * 2.0 * 40e3
 
 
@@ -25,8 +28,14 @@ def _last_hours(ds, hours):
     return ds.where(ds.time >= float(ds.time[-1]) - hours * 3600.0, drop=True)
 
 
-def test_keeping_meets_targets(keeping_run):
-    ds = keeping_run
+@pytest.fixture(scope="module")
+def keeping_truth_run():
+    return simulate(load_scenario("keeping", TRUTH))
+
+
+@pytest.mark.parametrize("run", ["keeping_run", "keeping_truth_run"])
+def test_keeping_meets_targets(run, request):
+    ds = request.getfixturevalue(run)
     assert float(ds.time[-1]) == 96 * 3600.0
     last = _last_hours(ds, 6)
     assert float(np.abs(last.psi).max()) <= 0.01
@@ -95,3 +104,48 @@ def test_smc_realizable_is_realizable_and_bounded():
     last = _last_hours(ds, 2)
     assert float(np.abs(last.l12 - 40).max()) < 0.1
     assert float(np.abs(last.l23 - 30).max()) < 0.1
+
+
+def test_keeping_truth_model_middle_craft_stays_near_the_line(keeping_truth_run):
+    """On the truth model craft 2 stays within 0.5 m of the line 1-3 for the whole 96 h (it is
+    pushed off during the compressive stretch, 82-95 h, by up to ~0.1 m); without the Coriolis
+    damping (middle_damping = 0) it leaves the line (and the formation is lost after 90 h)."""
+    assert float(keeping_truth_run.middle_offset.max()) < 0.5
+    undamped = simulate(
+        load_scenario("keeping", TRUTH + ["controller.middle_damping=0", "duration_h=90"])
+    )
+    assert float(undamped.middle_offset[-1]) > 2.0  # 3.2 m at 90 h, growing
+
+
+def test_middle_offset_components():
+    """y, z: the offset on the in-plane normal (-sin psi, cos psi, 0) and on the out-of-plane
+    normal (sin th cos psi, sin th sin psi, cos th) of the line; rates by central differences."""
+    from coulomb_formation.control.formation_keeping import middle_offset_components
+    from coulomb_formation.models.conversions import (
+        cartesian_to_reduced,
+        middle_craft_offset_state,
+    )
+
+    rng = np.random.default_rng(3)
+    y = rng.normal(size=(3, 6)) * np.array([30, 30, 30, 1e-2, 1e-2, 1e-2])
+
+    def components(yy):
+        x = np.asarray(cartesian_to_reduced(jnp.asarray(yy)))
+        th, ps = x[0], x[1]
+        e_y = np.array([-np.sin(ps), np.cos(ps), 0.0])
+        e_z = np.array([np.sin(th) * np.cos(ps), np.sin(th) * np.sin(ps), np.cos(th)])
+        r = np.asarray(middle_craft_offset_state(jnp.asarray(yy)))[:3]
+        return np.array([r @ e_y, r @ e_z])
+
+    x = cartesian_to_reduced(jnp.asarray(y))
+    got = np.asarray(middle_offset_components(x, middle_craft_offset_state(jnp.asarray(y))))
+    np.testing.assert_allclose(got[:2], components(y), rtol=1e-12)
+    r = np.asarray(middle_craft_offset_state(jnp.asarray(y)))[:3]
+    assert np.hypot(*got[:2]) == pytest.approx(np.linalg.norm(r), rel=1e-12)  # r is in the plane
+    h = 1e-2
+    pos, vel = y[:, :3], y[:, 3:]
+    fd = (
+        components(np.concatenate([pos + h * vel, vel], 1))
+        - components(np.concatenate([pos - h * vel, vel], 1))
+    ) / (2 * h)
+    np.testing.assert_allclose(got[2:], fd, rtol=1e-6, atol=1e-12)

@@ -47,6 +47,12 @@ class LengthLoopSettings(pydantic.BaseModel):
         ge=0,
         description="least transverse frequency of the middle craft on its tethers, in units of W",
     )
+    middle_damping: float = pydantic.Field(
+        default=5.0,
+        ge=0,
+        description="G: l12 - l23 reference shift per in-plane offset of the middle craft "
+        "(truth model; Coriolis damping 2 W G)",
+    )
 
 
 class FormationKeepingSettings(LengthLoopSettings):
@@ -68,9 +74,47 @@ class FormationKeepingSettings(LengthLoopSettings):
     )
 
 
+def middle_offset_components(x, middle_offset):
+    """(y, z, y', z'): craft 2's offset from the line 1-3 in plane and out of plane, and rates.
+
+    With b = (cos th cos psi, cos th sin psi, -sin th) the line (models/conversions.py), the
+    in-plane normal is e_y = z_hat x b / |z_hat x b| = (-sin psi, cos psi, 0) and the out-of-plane
+    one e_z = b x e_y = (sin th cos psi, sin th sin psi, cos th); y = r . e_y, z = r . e_z, and
+    the rates are their time derivatives (the basis turning with theta', psi', by jax.jvp).
+    """
+    r, r_dot = middle_offset[:3], middle_offset[3:]
+
+    def basis(angles):
+        th, ps = angles[0], angles[1]
+        zero = jnp.zeros_like(th)
+        e_y = jnp.stack([-jnp.sin(ps), jnp.cos(ps), zero])
+        e_z = jnp.stack([jnp.sin(th) * jnp.cos(ps), jnp.sin(th) * jnp.sin(ps), jnp.cos(th)])
+        return jnp.stack([e_y, e_z])
+
+    e, e_dot = jax.jvp(basis, (x[:2],), (x[4:6],))
+    return jnp.concatenate([e @ r, e @ r_dot + e_dot @ r])
+
+
 def length_loop_charges(t, x, ctx: ControlContext, l_ref, l_ref_dot):
-    """Charges for the sliding-surface length loops tracking (l_ref, l_ref_dot)."""
+    """Charges for the sliding-surface length loops tracking (l_ref, l_ref_dot).
+
+    On the truth model (``ctx.middle_offset`` given) the middle craft is kept near the line
+    (docs/formation-keeping.md, "The middle craft on the truth model"). In plane, relative to
+    the line point it would sit at, craft 2 obeys y'' = -K y - 2 W v (Hill-frame Coriolis, v its
+    velocity along the line toward craft 3, which is l12' at fixed l13); shifting the references
+    by +-G y (l12 up, l23 down) makes v = G y' and y'' = -K y - 2 W G y': damping, with no
+    stiffness added. Out of plane z'' = -(W^2 + K) z has no such lever: the transverse stiffness
+    K of the chosen charges is modulated instead, largest within the limits while |z| grows
+    (z z' > 0), which takes E = z'^2/2 + (W^2 + K0) z^2/2 down at dE/dt = -(K - K0) z z'.
+    """
     st = ctx.settings
+    growing = False
+    if ctx.middle_offset is not None:
+        y, z, y_dot, z_dot = middle_offset_components(x, ctx.middle_offset)
+        shift = st["middle_damping"] * jnp.stack([y, -y])
+        l_ref = l_ref + shift
+        l_ref_dot = l_ref_dot + st["middle_damping"] * jnp.stack([y_dot, -y_dot])
+        growing = z * z_dot > 0
     e = x[2:4] - l_ref
     e_dot = x[6:8] - l_ref_dot
     s = st["c"] * e + e_dot
@@ -81,7 +125,7 @@ def length_loop_charges(t, x, ctx: ControlContext, l_ref, l_ref_dot):
     p = ctx.params
     row = middle_stiffness_row(x[2], x[3], p.coulomb_constant, p.mass_kg, p.debye_length_m)
     least = (st["middle_frequency_min"] * p.mean_motion) ** 2
-    return allocate_charges(g_lengths, b, ctx.charge_limit_C, True, row, least).charges
+    return allocate_charges(g_lengths, b, ctx.charge_limit_C, True, row, least, growing).charges
 
 
 @register_controller(
