@@ -124,12 +124,12 @@ def solver_table(batch_sizes=(64, 256)) -> None:
     from coulomb_formation.scenario import load_scenario
 
     cases = [
-        ("exponential etdrk4 (default)", ["campaign.integrator=exponential"]),
-        ("exponential, start steps 2 s", ["campaign.integrator=exponential",
-                                          "campaign.start_dt_s=2"]),
+        ("exponential etdrk4 (paper's)", ["campaign.integrator=exponential"]),
+        ("exponential, start steps 4 s", ["campaign.integrator=exponential",
+                                          "campaign.start_dt_s=4"]),
         ("exponential, steps 60 s", ["campaign.integrator=exponential", "campaign.dt_s=60"]),
         ("exponential, no fine start", ["campaign.integrator=exponential", "campaign.start_s=0"]),
-        ("fixed bosh3", ["campaign.integrator=fixed", "campaign.method=bosh3"]),
+        ("fixed bosh3 (default)", ["campaign.integrator=fixed", "campaign.method=bosh3"]),
         ("fixed tsit5", ["campaign.integrator=fixed", "campaign.method=tsit5"]),
         ("fixed bosh3, no fine start", ["campaign.integrator=fixed", "campaign.start_s=0"]),
         ("adaptive tsit5 1e-9", ["campaign.integrator=adaptive"]),

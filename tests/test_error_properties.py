@@ -129,6 +129,8 @@ def mangled_toml(draw):
     """The paper's TOML with a few characters deleted, inserted or replaced, or cut short."""
     text = PAPER_TOML
     for _ in range(draw(st.integers(1, 3))):
+        if len(text) < 2:  # a cut to one character then a deletion would leave nothing to pick
+            break
         i = draw(st.integers(0, len(text) - 1))
         action = draw(st.sampled_from(["delete", "insert", "cut"]))
         junk = draw(st.text(alphabet='[]="=.#\n\\{},x1-', min_size=1, max_size=3))
