@@ -355,3 +355,16 @@ def test_campaign_report_tables_and_figures(tmp_path, runner, local_store):
     np.testing.assert_allclose(per_run["peak_potential_V"], peak_q * 8.9875517923e9, rtol=1e-9)
     # The settling time with loose tolerances is at or before the last sample.
     assert np.all(per_run["length_settling_time_s"] <= ds["time"].values[-1])
+
+
+def test_histograms_of_equal_values_get_one_bin():
+    """Every run's peak charge at the sphere limit (the truth-model `keeping` campaign): values
+    equal to round-off, for which numpy cannot make 30 finite-sized bins."""
+    from coulomb_formation.campaign_report import histogram_bins
+
+    limit = 8.901e-6 * (1 + np.array([0.0, 1e-16, -1e-16]))
+    bins, span = histogram_bins(limit)
+    assert bins == 1 and span[0] < limit.min() and span[1] > limit.max()
+    np.histogram(limit, bins=bins, range=span)  # what failed before
+    assert histogram_bins(np.array([1.0, 2.0])) == (30, None)
+    assert histogram_bins(np.zeros(3)) == (1, (-0.5, 0.5))

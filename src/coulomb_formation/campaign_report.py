@@ -234,7 +234,8 @@ def _figures(folder: Path, ds: xr.Dataset, per_run) -> list[Path]:
     for ax, (k, scale, label) in zip(axes.ravel(), panels, strict=True):
         v = per_run[k][np.isfinite(per_run[k])] * scale
         if v.size:
-            ax.hist(v, bins=30)
+            bins, span = histogram_bins(v)
+            ax.hist(v, bins=bins, range=span)
         else:
             ax.text(0.5, 0.5, "none", ha="center", transform=ax.transAxes)
         ax.set_xlabel(label)
@@ -244,3 +245,14 @@ def _figures(folder: Path, ds: xr.Dataset, per_run) -> list[Path]:
     fig.savefig(dist_png, dpi=120)
     plt.close(fig)
     return [env_png, dist_png]
+
+
+def histogram_bins(values: np.ndarray, bins: int = 30) -> tuple[int, tuple[float, float] | None]:
+    """(bins, range) for a histogram of ``values``: ``bins`` over the data's range, or one bin
+    around the value when all are equal to round-off (e.g. every run's peak charge at the sphere
+    limit), where numpy cannot make finite-sized bins."""
+    centre = float(np.median(values))
+    if np.ptp(values) > 1e-9 * abs(centre):
+        return bins, None
+    half = 0.01 * abs(centre) if centre else 0.5
+    return 1, (centre - half, centre + half)
