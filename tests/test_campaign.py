@@ -301,6 +301,14 @@ def test_a_killed_dask_worker_loses_and_duplicates_no_runs(tmp_path, local_store
     xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
 
 
+def test_compute_threads_do_not_change_the_store(tmp_path, local_store, scenario):
+    """One compute thread or three (the fixture used one per CPU core): the same store."""
+    for threads in (1, 3):
+        path = tmp_path / f"threads{threads}.zarr"
+        run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, threads=threads)
+        xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+
+
 def test_worker_processes_store_equals_local_store(tmp_path, local_store, scenario):
     """Batches computed in two spawned processes give the same store, bit for bit."""
     path = tmp_path / "workers.zarr"

@@ -200,6 +200,10 @@ def montecarlo(
         int | None,
         typer.Option(help="local worker processes (default 1: this process)", min=1),
     ] = None,
+    threads: Annotated[
+        int | None,
+        typer.Option(help="batches solved at once in this process (default: CPU cores)", min=1),
+    ] = None,
     set_: SetOption = None,
 ) -> None:
     """Run a Monte Carlo campaign of the scenario's dispersions into a zarr store."""
@@ -223,12 +227,13 @@ def montecarlo(
                 scheduler=scheduler,
                 on_batch=on_batch,
                 workers=workers,
+                threads=threads,
             )
     except CampaignError as exc:
         raise UserError(str(exc)) from None
-    from coulomb_formation.campaign import open_campaign
+    from coulomb_formation.campaign import run_statuses
 
-    status = open_campaign(store)["status"].values
+    status = run_statuses(store)
     failed = int((status == "failed").sum())
     wall = time.perf_counter() - start
     typer.echo(f"{runs} runs ({failed} failed) in {store} ({wall:.1f} s, {runs / wall:.1f} runs/s)")
