@@ -8,6 +8,7 @@ written), 130 for Ctrl-C. Every subcommand gets this from `_ReportingGroup`.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -536,7 +537,17 @@ def main() -> None:
         sys.exit(getattr(exc, "exit_code", EXIT_USER_ERROR) or EXIT_USER_ERROR)
     if code == EXIT_INTERRUPTED:
         report_error("interrupted")
-    sys.exit(code if isinstance(code, int) else 0)
+    _exit_now(code if isinstance(code, int) else 0)
+
+
+def _exit_now(code: int) -> None:
+    """Exit without the interpreter's teardown of the XLA runtime and the imported libraries
+    (~1.1 s measured after a campaign): everything the command writes is written and closed by
+    now (results are moved into place, stores written batch by batch, pools joined), so only
+    the standard streams need a flush."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _usage_message(exc: Exception) -> str:
