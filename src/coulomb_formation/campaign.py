@@ -366,8 +366,8 @@ def spectral_radius(plan: Plan, values: np.ndarray) -> np.ndarray:
         loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(plan.treedef, leaves), plan.static)
         y0 = reduced_to_cartesian(x0) if plan.cartesian else x0
         field = _flat_field(loop, y0.shape)
-        jac = jax.jacfwd(lambda y: field(0.0, y))
-        return jnp.stack([jac(y0.ravel()), jac(_rest_state(loop, plan.cartesian).ravel())])
+        rest = _rest_state(loop, plan.cartesian)
+        return jnp.stack([_jacobian(field, 0.0, y0.ravel()), _jacobian(field, 0.0, rest.ravel())])
 
     jacs = np.asarray(jax.jit(jax.vmap(one))(plan.batch_inputs(values)))
     jacs = jacs.reshape(-1, jacs.shape[-1], jacs.shape[-1])
@@ -446,13 +446,12 @@ def _exponential_solve(plan: Plan, loop, y0, ts):
     the explicit part is stiff there and the states from then on are not trusted
     (`exponential.remainder_stiffness`)."""
     field, rest = _flat_field(loop, y0.shape), _rest_state(loop, plan.cartesian)
-    jac = jax.jacfwd(lambda y: field(0.0, y))
-    lin = jac(rest.ravel())
+    lin = _jacobian(field, 0.0, rest.ravel())
     ys = etdrk4_solve(field, lin, y0.ravel(), ts, plan.segments).reshape(-1, *y0.shape)
-    checks = jnp.asarray(plan.stiffness_checks)
     if not plan.stiffness_checks:
         return ys, jnp.asarray(ts.shape[0])
-    rho = jax.vmap(lambda t, y: remainder_stiffness(jac_at(field, t, y), lin))(
+    checks = jnp.asarray(plan.stiffness_checks)
+    rho = jax.vmap(lambda t, y: remainder_stiffness(_jacobian(field, t, y), lin))(
         ts[checks], ys[checks].reshape(len(plan.stiffness_checks), -1)
     )
     bad = ~(float(plan.dt_s or 0.0) * rho <= STIFF_REMAINDER_LIMIT)  # NaN counts as bad
@@ -461,8 +460,8 @@ def _exponential_solve(plan: Plan, loop, y0, ts):
     return ys, jnp.where(jnp.any(bad), since, ts.shape[0])
 
 
-def jac_at(field, t, y):
-    """dF/dx at (t, y)."""
+def _jacobian(field, t, y):
+    """dF/dx of the flattened field at (t, y)."""
     return jax.jacfwd(lambda v: field(t, v))(y)
 
 
