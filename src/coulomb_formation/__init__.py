@@ -13,8 +13,8 @@ The public API (README, "Python API")::
 - campaigns: `run_campaign`, `open_campaign`; reports: `build_report`, `campaign_report`;
 - controllers: `register_controller`, `ControlContext`, `available_controllers`;
 - analysis: `equilibrium`, `scenario_modes`;
-- errors: `CoulombError`, `UserError`, `ScenarioError`, `CampaignError`, `RunFault`
-  (docs/errors.md).
+- errors: `CoulombError`, `UserError`, `ScenarioError`, `CampaignError`, `CampaignStalled`,
+  `RunFault` (docs/errors.md).
 
 The names are imported on first use, so ``import coulomb_formation`` costs little more than
 importing JAX.
@@ -51,6 +51,7 @@ _PUBLIC = {
     "CoulombError": "coulomb_formation.errors",
     "UserError": "coulomb_formation.errors",
     "CampaignError": "coulomb_formation.errors",
+    "CampaignStalled": "coulomb_formation.errors",
     "RunFault": "coulomb_formation.errors",
 }
 

@@ -3,7 +3,8 @@
 Errors (docs/errors.md) print one line ``error: ...`` on stderr, without a traceback, and exit
 with the code of their kind: 2 for bad input (scenario, ``--set``, arguments, usage, an output
 folder that holds results), 3 for a run that stopped at a fault (its results up to the fault are
-written), 130 for Ctrl-C. Every subcommand gets this from `_ReportingGroup`.
+written), 4 for a campaign stopped by its watchdog (resumable), 130 for Ctrl-C. Every
+subcommand gets this from `_ReportingGroup`.
 """
 
 from __future__ import annotations
@@ -206,9 +207,21 @@ def montecarlo(
         int | None,
         typer.Option(help="batches solved at once in this process (default: CPU cores)", min=1),
     ] = None,
+    stall_timeout: Annotated[
+        float | None,
+        typer.Option(
+            "--stall-timeout",
+            help="stop (exit 4, resumable) when no batch finishes for this many seconds "
+            "(default: 10 x a batch's time, at least 300 s; 1800 s for the first batch)",
+        ),
+    ] = None,
     set_: SetOption = None,
 ) -> None:
-    """Run a Monte Carlo campaign of the scenario's dispersions into a zarr store."""
+    """Run a Monte Carlo campaign of the scenario's dispersions into a zarr store.
+
+    A campaign whose batches stop finishing is stopped (exit code 4, docs/errors.md): the
+    batches computed so far are in the store and the same command with --resume completes it.
+    """
     from coulomb_formation.campaign import run_campaign, run_statuses
     from coulomb_formation.scenario import load_scenario
 
@@ -229,6 +242,7 @@ def montecarlo(
             on_batch=on_batch,
             workers=workers,
             threads=threads,
+            stall_timeout_s=stall_timeout,
         )
     status = run_statuses(store)
     failed = int((status == "failed").sum())

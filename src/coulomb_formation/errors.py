@@ -10,6 +10,10 @@ Two families, told apart by their exit code:
   exception in the user's controller. The results up to the fault are kept (``fault.dataset``)
   and the fault is recorded in them.
 
+A third, `CampaignStalled` (exit 4): a Monte Carlo campaign stopped because no batch finished
+within its watchdog's limit (docs/errors.md#hung-campaign); the batches computed so far are in
+the store and ``--resume`` completes it.
+
 Exit code 1 is left to real bugs (an unexpected exception, shown with its traceback) and 130 to an
 interrupt (Ctrl-C), as in POSIX shells.
 """
@@ -24,6 +28,7 @@ EXIT_OK = 0
 EXIT_INTERNAL_ERROR = 1
 EXIT_USER_ERROR = 2
 EXIT_RUN_FAULT = 3
+EXIT_CAMPAIGN_STALLED = 4
 EXIT_INTERRUPTED = 130
 
 
@@ -71,6 +76,25 @@ class RunFault(CoulombError):
         super().__init__(fault.message)
         self.fault = fault
         self.dataset = dataset
+
+
+class CampaignStalled(CoulombError):
+    """A campaign whose batches stopped finishing: none finished within the watchdog's limit.
+
+    Raised by `coulomb_formation.campaign.run_campaign` once the batches already computed are
+    written, so ``resume=True`` completes the store. ``batch`` is the batch that has waited
+    longest, ``waited_s`` how long, ``limit_s`` the limit. A compute thread stuck in compiled code
+    cannot be stopped: it is left behind as a daemon thread (the ``coulomb`` command ends its
+    process with os._exit; docs/errors.md#hung-campaign).
+    """
+
+    exit_code = EXIT_CAMPAIGN_STALLED
+
+    def __init__(self, message: str, *, batch: int, waited_s: float, limit_s: float):
+        super().__init__(message)
+        self.batch = batch
+        self.waited_s = waited_s
+        self.limit_s = limit_s
 
 
 def did_you_mean(word: str, known: Iterable[str]) -> str:

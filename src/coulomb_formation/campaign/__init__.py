@@ -6,7 +6,7 @@
 
 Modules: `sampling` (dispersed values), `plan` (what a campaign compiles: leaves, grid, step),
 `batch` (one compiled batch, its `Batch` record), `store` (the zarr store), `executors` (threads,
-processes, a dask cluster), `run` (`run_campaign`).
+processes, a dask cluster; the watchdog), `run` (`run_campaign`).
 
 A campaign runs ``N`` dispersed copies of a scenario. Each ``[dispersions]`` entry of the scenario
 names a numeric key by its dotted path and a distribution::
@@ -51,10 +51,17 @@ named by its dotted path, ``status`` ("ok", "failed", "pending"), ``failure_reas
 ``solver_steps``. It is written batch by batch (region writes); ``batch_done[b] = 1`` is written
 after batch ``b``'s data, so an interrupted campaign resumes (`run_campaign(..., resume=True)`)
 with no duplicate or missing runs: batches whose flag is unset are recomputed, and recomputing a
-batch gives the same values.
+batch gives the same values. A campaign whose batches stop finishing is stopped the same way by
+a watchdog (`executors.Watchdog`: `CampaignStalled`, exit code 4, docs/errors.md#hung-campaign).
 """
 
-from coulomb_formation.campaign.batch import Batch, BatchSolution, compute_batch, plan_for
+from coulomb_formation.campaign.batch import (
+    Batch,
+    BatchProgram,
+    BatchSolution,
+    compute_batch,
+    plan_for,
+)
 from coulomb_formation.campaign.plan import Plan
 from coulomb_formation.campaign.run import Progress, run_campaign
 from coulomb_formation.campaign.sampling import sample
@@ -65,15 +72,17 @@ from coulomb_formation.campaign.store import (
     open_campaign,
     run_statuses,
 )
-from coulomb_formation.errors import CampaignError
+from coulomb_formation.errors import CampaignError, CampaignStalled
 
 __all__ = [
     "STATUS_FAILED",
     "STATUS_OK",
     "STATUS_PENDING",
     "Batch",
+    "BatchProgram",
     "BatchSolution",
     "CampaignError",
+    "CampaignStalled",
     "Plan",
     "Progress",
     "compute_batch",

@@ -1,11 +1,13 @@
 """One compiled batch of a campaign: B dispersed runs solved by one ``jit(vmap(...))``.
 
-`plan_for` gives the `Plan` and its compiled batch function (cached per scenario and batch size);
-the function takes the dispersed leaves of B runs and returns a `BatchSolution` (model states,
-the loops' `Outputs`, solver codes, end times and `FaultKind` codes, each with a leading run
-axis). `compute_batch` is the unit of work sent to threads, processes or dask workers: a pure
-function of (scenario, seed, batch size, batch index) that samples, solves and returns one
-`Batch` record of numpy arrays.
+`plan_for` gives the `Plan` and its `BatchProgram` (cached per scenario and batch size); the
+program takes the dispersed leaves of B runs and returns a `BatchSolution` on the host (model
+states, the loops' `Outputs`, solver codes, end times and `FaultKind` codes, each with a leading
+run axis). It is compiled once, by the first thread that calls it, and then run by any number of
+threads at once, unless it calls jaxlib's LAPACK kernels (docs/errors.md#hung-campaign).
+`compute_batch` is the unit of work sent to threads, processes or dask workers: a pure function
+of (scenario, seed, batch size, batch index) that samples, solves and returns one `Batch` record
+of numpy arrays.
 
 On the fixed grid (``fixed``, ``exponential``) a run has no events: its faults are found at the
 output samples (non-finite, or outside the fault limits), and an exponential run whose hourly
@@ -17,7 +19,10 @@ run's fault are NaN.
 from __future__ import annotations
 
 import functools
+import re
+import threading
 import tomllib
+import warnings
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -119,7 +124,7 @@ def _first_failure(loop, ts, ys):
     return first, jnp.where(jnp.any(bad), kind_at, FaultKind.COMPLETED).astype(jnp.int32)
 
 
-def _make_batch_fn(plan: Plan) -> Callable[[list], BatchSolution]:
+def _make_batch_fn(plan: Plan) -> BatchProgram:
     ts = jnp.asarray(plan.ts)
     method = plan.scenario.campaign.method
     static, treedef = plan.static, plan.treedef
@@ -159,17 +164,78 @@ def _make_batch_fn(plan: Plan) -> Callable[[list], BatchSolution]:
         outputs = outputs._replace(realizable=outputs.realizable & valid)
         return BatchSolution(ys, outputs, code, steps, t_end, kind)
 
-    return jax.jit(jax.vmap(one))
+    return BatchProgram(jax.jit(jax.vmap(one)))
+
+
+#: Custom-call targets of jaxlib's LAPACK kernels in compiled HLO (``lapack_dgesdd_ffi``, ...).
+LAPACK_CALL = re.compile(r'custom_call_target="(lapack_[A-Za-z0-9_]+)"')
+
+
+class BatchProgram:
+    """A campaign's batch program: compiled once, on first use, by one thread (the others wait
+    for it), then run by any number of threads; a call returns its results on the host.
+
+    Batches are solved by several threads of one process at once (`executors.run_here`). That
+    deadlocks a program calling jaxlib's batched LAPACK kernels (an SVD from ``jnp.linalg.pinv``,
+    an LU from ``jnp.linalg.solve``, ... in a user's controller): with jaxlib 0.10 such a kernel
+    splits its batch into pieces queued on XLA's intra-op thread pool and blocks the pool thread
+    running it until they are done, so two executions reaching it at once on a pool of two
+    threads wait for each other forever (docs/errors.md#hung-campaign). The compiled program is
+    searched for those calls (`LAPACK_CALL`); if it has any, its executions run one at a time,
+    with a warning, which leaves the pool free for the pieces.
+    """
+
+    def __init__(self, jitted: Any):
+        self._jitted = jitted  # a jax.jit-wrapped function of one argument (a list of arrays)
+        self._compiled: Callable | None = None
+        self._compiling = threading.Lock()
+        self._one_at_a_time: threading.Lock | None = None
+        #: The jaxlib LAPACK kernels the compiled program calls (known after the first call).
+        self.lapack_calls: tuple[str, ...] = ()
+
+    def __call__(self, inputs: list[np.ndarray]) -> Any:
+        compiled = self._compiled or self._compile(inputs)
+        if self._one_at_a_time is None:
+            return jax.device_get(compiled(inputs))
+        with self._one_at_a_time:
+            return jax.device_get(compiled(inputs))
+
+    def _compile(self, inputs: list[np.ndarray]) -> Callable:
+        with self._compiling:
+            if self._compiled is None:
+                compiled = self._jitted.lower(inputs).compile()
+                self.lapack_calls = tuple(sorted(set(LAPACK_CALL.findall(compiled.as_text()))))
+                if self.lapack_calls:
+                    warnings.warn(
+                        f"the campaign's batch program calls LAPACK ({', '.join(self.lapack_calls)}"
+                        ": jnp.linalg in the controller?): its batches run one at a time, since "
+                        "jaxlib's batched LAPACK kernels deadlock when two run at once "
+                        "(docs/errors.md#hung-campaign)",
+                        RuntimeWarning,
+                        stacklevel=3,
+                    )
+                    self._one_at_a_time = threading.Lock()
+                self._compiled = compiled
+        return self._compiled
+
+
+_PLANS = threading.Lock()
+
+
+def _cached(scenario_toml: str, batch_size: int) -> tuple[Plan, BatchProgram]:
+    # One plan and one program per (scenario, batch size), however many threads ask at once.
+    with _PLANS:
+        return _cached_plan(scenario_toml, batch_size)
 
 
 @functools.lru_cache(maxsize=4)
-def _cached(scenario_toml: str, batch_size: int) -> tuple[Plan, Callable]:
+def _cached_plan(scenario_toml: str, batch_size: int) -> tuple[Plan, BatchProgram]:
     plan = Plan(validate_scenario(tomllib.loads(scenario_toml)), batch_size)
     return plan, _make_batch_fn(plan)
 
 
-def plan_for(scenario: Scenario, batch_size: int | None = None) -> tuple[Plan, Callable]:
-    """The campaign plan and its compiled batch function (cached per scenario and batch size)."""
+def plan_for(scenario: Scenario, batch_size: int | None = None) -> tuple[Plan, BatchProgram]:
+    """The campaign plan and its batch program (cached per scenario and batch size)."""
     return _cached(scenario.to_toml(), int(batch_size or scenario.campaign.batch_size))
 
 
@@ -193,13 +259,13 @@ def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) ->
 
     A pure function of its arguments (the unit of work sent to dask workers).
     """
-    plan, fn = _cached(scenario_toml, batch_size)
+    plan, program = _cached(scenario_toml, batch_size)
     runs = np.arange(batch * batch_size, (batch + 1) * batch_size)
     values = sample(plan.scenario, seed, runs)
     table = (
         np.stack([values[k] for k in plan.keys], axis=1) if plan.keys else np.zeros((len(runs), 0))
     )
-    solution: BatchSolution = jax.device_get(fn(plan.dispersed_inputs(table)))
+    solution: BatchSolution = program(plan.dispersed_inputs(table))
     solution = solution._replace(steps=np.asarray(solution.steps, dtype=np.int64))
     failed = np.asarray(solution.status) != FaultKind.COMPLETED
     reasons = [

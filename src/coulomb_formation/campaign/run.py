@@ -17,9 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from coulomb_formation.campaign.batch import Batch, compute_batch, plan_for
-from coulomb_formation.campaign.executors import run_distributed, run_here, run_local_processes
+from coulomb_formation.campaign.executors import (
+    Watchdog,
+    run_distributed,
+    run_here,
+    run_local_processes,
+)
 from coulomb_formation.campaign.store import check_store, create_store, write_batch
-from coulomb_formation.errors import CampaignError
+from coulomb_formation.errors import CampaignError, CampaignStalled
 from coulomb_formation.scenario import Scenario
 
 
@@ -45,6 +50,7 @@ def run_campaign(
     on_batch: Callable[[Progress], None] | None = None,
     workers: int | None = None,
     threads: int | None = None,
+    stall_timeout_s: float | None = None,
 ) -> Path:
     """Run (or resume) a campaign of ``runs`` dispersed runs into the zarr ``store``.
 
@@ -54,9 +60,16 @@ def run_campaign(
     (``tcp://host:port``) or a `distributed.Client` sends them to that cluster, and this process
     writes each batch as it comes back. ``on_batch`` is called after each batch is written
     (progress bars; an exception raised there stops the campaign, resumable).
+
+    A watchdog stops a campaign whose batches stop finishing (`executors.Watchdog`: none finished
+    for 10 x the time a batch takes, at least 5 min; 30 min for the first; or
+    ``stall_timeout_s``): `CampaignStalled` is raised once the batches already computed are
+    written, and ``resume=True`` completes the store (docs/errors.md#hung-campaign).
     """
     if runs < 1:
         raise CampaignError("--runs must be at least 1")
+    if stall_timeout_s is not None and not stall_timeout_s > 0:
+        raise CampaignError(f"--stall-timeout must be a positive time in s (got {stall_timeout_s})")
     path = Path(store)
     plan, _ = plan_for(scenario, batch_size)
     created: Future | None = None
@@ -76,23 +89,38 @@ def run_campaign(
     runs_done = int(
         sum(min(plan.batch_size, runs - b * plan.batch_size) for b in range(n_batches) if done[b])
     )
+    written = n_batches - len(todo)
     toml = plan.scenario.to_toml()
     start = time.perf_counter()
+    watchdog = Watchdog(plan.batch_size, runs, stall_timeout_s)
 
     def finished(batch: int, res: Batch) -> None:
-        nonlocal runs_done
+        nonlocal runs_done, written
         if created is not None:
             created.result()
         write_batch(path, plan, res, runs, batch)
+        written += 1
         runs_done += int(np.sum(res.runs < runs))
         if on_batch is not None:
             on_batch(Progress(batch, runs_done, runs, time.perf_counter() - start))
 
-    if scheduler is None and (workers or 1) > 1 and len(todo) > 1:
-        run_local_processes(workers or 1, toml, seed, plan.batch_size, todo, finished)
-    elif scheduler is None:
-        run_here(todo, lambda b: compute_batch(toml, seed, plan.batch_size, b), finished,
-                 threads or os.cpu_count() or 1)  # fmt: skip
-    else:
-        run_distributed(scheduler, toml, seed, plan.batch_size, todo, finished)
+    try:
+        if scheduler is None and (workers or 1) > 1 and len(todo) > 1:
+            run_local_processes(workers or 1, toml, seed, plan.batch_size, todo, finished,
+                                watchdog)  # fmt: skip
+        elif scheduler is None:
+            run_here(todo, lambda b: compute_batch(toml, seed, plan.batch_size, b), finished,
+                     threads or os.cpu_count() or 1, watchdog)  # fmt: skip
+        else:
+            run_distributed(scheduler, toml, seed, plan.batch_size, todo, finished, watchdog)
+    except CampaignStalled as exc:
+        if created is not None:
+            created.result()  # a store that --resume can continue, even with no batch in it
+        raise CampaignStalled(
+            f"{exc}; {written} of {n_batches} batches are in {path}: run the same campaign with "
+            "--resume to complete it (docs/errors.md#hung-campaign)",
+            batch=exc.batch,
+            waited_s=exc.waited_s,
+            limit_s=exc.limit_s,
+        ) from None
     return path

@@ -73,13 +73,31 @@ def sphere_charge_limit(
 def product_family(g_lengths, b):
     """All products u with g_l u = b: u(alpha) = u_p + alpha n (g_l is 2x3 of rank 2).
 
-    u_p = g_l^+ b is the minimum-norm member (the paper's choice), n = r1 x r2 / |r1 x r2| spans
-    the null space of g_l (r1, r2 its rows).
+    u_p = g_l^+ b is the minimum-norm member (the paper's choice, `min_norm_solution`),
+    n = r1 x r2 / |r1 x r2| spans the null space of g_l (r1, r2 its rows).
     """
     n = jnp.cross(g_lengths[0], g_lengths[1])
     n = n / jnp.linalg.norm(n)
-    u_p = jnp.linalg.pinv(g_lengths) @ b
-    return u_p, n
+    return min_norm_solution(g_lengths, b), n
+
+
+def min_norm_solution(rows, rhs):
+    """The minimum-norm u with B u = rhs for a 2 x 3 matrix B (``rows``) of rank 2:
+    u = B^+ rhs = B^T (B B^T)^-1 rhs, the Moore-Penrose pseudo-inverse of a full-row-rank matrix
+    (docs/physics.md#e8).
+
+    The 2 x 2 inverse is written out. Unlike jnp.linalg.pinv (an SVD) it costs a few flops and
+    vectorizes under vmap (benchmarks/montecarlo.py: 7-9x faster batches), and it keeps LAPACK
+    out of compiled campaign batches: jaxlib 0.10's batched LAPACK kernels (lapack_dgesdd_ffi)
+    split their batch over XLA's intra-op thread pool and block the pool thread running them
+    until the pieces finish, so two batches solved at once on a 2-thread pool deadlock
+    (docs/errors.md#hung-campaign).
+    """
+    m = rows @ rows.T
+    det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+    y0 = (m[1, 1] * rhs[0] - m[0, 1] * rhs[1]) / det
+    y1 = (m[0, 0] * rhs[1] - m[1, 0] * rhs[0]) / det
+    return rows[0] * y0 + rows[1] * y1
 
 
 def _normalised_charge_sq(u, q_max):
@@ -261,14 +279,8 @@ def allocate_charges(
 def min_norm_products(g, v):
     """pinv(g) @ v for a control matrix g (4, 3) whose two angle rows are zero (collinear model).
 
-    With B = g[2:] (2 x 3, rank 2) the Moore-Penrose pseudo-inverse is g^+ = [0 | B^T (B B^T)^-1]
-    (docs/physics.md#e8), so u = B^T (B B^T)^-1 v[2:]: the minimum-norm products that give the
-    length accelerations v[2:]. The 2 x 2 inverse is written out: unlike jnp.linalg.pinv (an SVD) it
-    costs a few flops and vectorizes under vmap (benchmarks/montecarlo.py: 7-9x faster batches).
+    With B = g[2:] (2 x 3, rank 2) the Moore-Penrose pseudo-inverse is g^+ = [0 | B^+]
+    (docs/physics.md#e8), so u = B^+ v[2:] (`min_norm_solution`): the minimum-norm products that
+    give the length accelerations v[2:].
     """
-    b = g[2:]
-    m = b @ b.T
-    det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
-    y0 = (m[1, 1] * v[2] - m[0, 1] * v[3]) / det
-    y1 = (m[0, 0] * v[3] - m[1, 0] * v[2]) / det
-    return b[0] * y0 + b[1] * y1
+    return min_norm_solution(g[2:], v[2:])
