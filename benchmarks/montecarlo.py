@@ -3,6 +3,7 @@
     python benchmarks/montecarlo.py                    # 1 000 and 10 000 runs, scipy, accuracy
     python benchmarks/montecarlo.py --sizes 1000       # quicker
     python benchmarks/montecarlo.py --solvers          # integrators under vmap (compile, runs/s)
+    python benchmarks/montecarlo.py --threads          # 2 compute threads against 1 (warm)
 
 Campaign: the `paper` scenario (24 h per run) with the dispersions of issue 5,
 initial.l12 ~ U(40.5, 41.5) m and initial.theta ~ N(0.1, 0.01) rad, outputs every 600 s.
@@ -162,14 +163,53 @@ def solver_table(batch_sizes=(64, 256)) -> None:
             jax.clear_caches()
 
 
+#: --threads: (name, scenario, overrides, runs, batch size) of the campaigns timed.
+THREAD_CASES = [
+    ("paper, ETDRK4, 24 h", "paper", [], 10000, 1000),
+    ("keeping, reduced model, 3 h", "keeping", ["duration_h=3"], 1000, 250),
+    ("keeping, truth model, 3 h", "keeping", ["duration_h=3", "formation.model=cartesian"],
+     400, 100),
+]  # fmt: skip
+
+
+def thread_speedup(reps: int = 2) -> None:
+    """Campaigns run with 1 and with 2 compute threads, alternately in this process after one
+    warm-up (compiled once): wall time of each campaign (solve and write), the speed-up as the
+    ratio of the medians, and the load average before and after."""
+    from coulomb_formation.campaign import run_campaign
+    from coulomb_formation.scenario import load_scenario
+
+    print(f"machine: {os.cpu_count()} CPU cores, load average {os.getloadavg()}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for case, (name, scenario, extra, runs, batch) in enumerate(THREAD_CASES):
+            sc = load_scenario(scenario, OVERRIDES + extra)
+            run_campaign(sc, batch, Path(tmp) / f"{case}-warm.zarr", batch_size=batch, threads=1)
+            walls: dict[int, list[float]] = {1: [], 2: []}
+            for i in range(reps):
+                for threads in (1, 2) if i % 2 == 0 else (2, 1):
+                    store = Path(tmp) / f"{case}-{i}-{threads}.zarr"
+                    start = time.perf_counter()
+                    run_campaign(sc, runs, store, batch_size=batch, threads=threads)
+                    walls[threads].append(time.perf_counter() - start)
+            one, two = (float(np.median(walls[t])) for t in (1, 2))
+            print(f"{name} ({runs} runs, batches of {batch}): 1 thread "
+                  f"{', '.join(f'{w:.1f}' for w in walls[1])} s, 2 threads "
+                  f"{', '.join(f'{w:.1f}' for w in walls[2])} s: {one / two:.2f}x; "
+                  f"load average now {os.getloadavg()[0]:.1f}")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--scipy-sample", type=int, default=10)
     ap.add_argument("--solvers", action="store_true", help="only the integrator table")
+    ap.add_argument("--threads", action="store_true", help="only 2 threads against 1")
     args = ap.parse_args()
     if args.solvers:
         solver_table()
+        return
+    if args.threads:
+        thread_speedup()
         return
     print(f"machine: {os.cpu_count()} CPU cores, load average {os.getloadavg()[0]:.1f}")
     results = {}

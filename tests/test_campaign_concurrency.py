@@ -27,7 +27,14 @@ import xarray as xr
 
 import coulomb_formation
 import coulomb_formation.campaign.run as campaign_run
-from coulomb_formation.campaign import BatchProgram, executors, open_campaign, run_campaign
+from coulomb_formation.campaign import (
+    BatchProgram,
+    compute_batch,
+    executors,
+    open_campaign,
+    plan_for,
+    run_campaign,
+)
 from coulomb_formation.control import allocation
 from coulomb_formation.errors import EXIT_CAMPAIGN_STALLED, CampaignStalled
 from coulomb_formation.scenario import load_scenario
@@ -85,25 +92,38 @@ def _set(overrides):
     return [arg for o in overrides for arg in ("--set", o)]
 
 
-@pytest.mark.parametrize(
-    "model, runs, batch",
-    [("cartesian", 200, 100), ("collinear", 500, 250)],
-    ids=["truth-model", "reduced-model"],
-)
-def test_keeping_campaign_with_two_threads_completes(tmp_path, model, runs, batch):
-    """Two compute threads (the default on 2 cores), two batches solved at once from the start."""
+def test_truth_model_keeping_campaign_with_two_threads_completes(tmp_path):
+    """Two compute threads (the default on 2 cores), two batches solved at once from the start.
+
+    With the SVD back in `product_family` (and the LAPACK guard off) this campaign hung 2 times
+    in 2 (and 2 in 2 on the old layout); 1 h instead of 3 h completed. The reduced-model campaign
+    of the same kind completed 4 times in 4 (500 runs in batches of 250 and 1 000 in 500, 3 h;
+    1 000 in 250, 1 h): its hang is rare, so its batch program is checked for the SVD instead
+    (`test_keeping_batch_programs_hold_no_lapack_call`).
+    """
     store = tmp_path / "mc.zarr"
     rc, out, err = _coulomb(
-        ["montecarlo", "keeping", "--runs", str(runs), "--batch-size", str(batch), "--seed", "2",
+        ["montecarlo", "keeping", "--runs", "200", "--batch-size", "100", "--seed", "2",
          "--threads", "2", "--out", str(store), "--set", "duration_h=3",
-         "--set", "output_dt_s=600", "--set", f"formation.model={model}", *_set(DISPERSIONS)]
+         "--set", "output_dt_s=600", "--set", "formation.model=cartesian", *_set(DISPERSIONS)]
     )  # fmt: skip
     assert rc == 0, err
-    assert f"{runs} runs (0 failed)" in out
+    assert "200 runs (0 failed)" in out
     ds = open_campaign(store)
     assert list(ds["batch_done"].values) == [1, 1]
     assert set(ds["status"].values) == {"ok"}
-    assert "LAPACK" not in err  # no batch program had to be run one at a time
+    assert "LAPACK" not in err  # the batch program did not have to run one batch at a time
+
+
+def test_keeping_batch_programs_hold_no_lapack_call():
+    """The reduced-model formation-keeping batch program, compiled as a campaign compiles it,
+    calls no LAPACK kernel (with ``jnp.linalg.pinv`` in `product_family` it held three SVDs:
+    two in the solver's loops, one in the outputs), so its batches run concurrently."""
+    sc = load_scenario("keeping", ["duration_h=0.5", "output_dt_s=600", *DISPERSIONS])
+    batch = compute_batch(sc.to_toml(), 2, 2, 0)
+    assert set(batch.status) == {"ok"}
+    _, program = plan_for(sc, 2)
+    assert program.lapack_calls == () and program._one_at_a_time is None
 
 
 def test_charge_allocation_has_no_lapack_call_and_is_the_pseudo_inverse():
