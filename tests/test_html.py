@@ -8,12 +8,12 @@ import plotly.graph_objects as go
 import pytest
 import xarray as xr
 from html_support import (
+    assert_self_contained,
     campaign_html,
     campaign_statistics,
     envelopes,
     reproduce_sections,
     synthetic_store,
-    truth_run,
 )
 
 from coulomb_formation.reporting import html as h
@@ -28,8 +28,8 @@ def paper(paper_run):
 
 
 @pytest.fixture(scope="module")
-def truth():
-    return truth_run()
+def truth(truth_cli_run):
+    return truth_cli_run[1]
 
 
 def figures_of(sections):
@@ -151,20 +151,6 @@ def test_an_axis_without_unit_is_caught():
     assert axis_problems(fig)
 
 
-def assert_self_contained(text: str) -> None:
-    """plotly.js inlined once in the head; nothing else that refers to another file or host (the
-    bundle itself names URLs of features not used here: maps, the logo)."""
-    bundle = f'<script type="text/javascript">{h.get_plotlyjs()}</script>'
-    assert text.count(bundle) == 1 and text.index(bundle) < text.index("<body>")
-    rest = text.replace(bundle, "")
-    assert "Plotly.newPlot(" in rest
-    assert rest.count("<script") == rest.count("</script>")
-    assert not re.search(r"<script[^>]*\bsrc\s*=", rest)  # every script inline
-    assert not re.search(r"<link\b|<iframe\b|<img\b|@import", rest)
-    assert not re.search(r"https?:|//cdn|file:", rest)
-    assert 'id="display-note"' in rest
-
-
 def test_pages_are_self_contained_with_a_display_note(paper, truth):
     pages = [h.run_page(paper), h.run_page(truth), campaign_html(synthetic_store(paper))]
     pages.append(h.page("reproduce", reproduce_sections(paper, truth)))
@@ -240,3 +226,30 @@ def test_a_run_stopped_by_a_fault_and_four_craft_get_pages(paper, truth):
     assert sum(t.type == "mesh3d" for t in fig3d.data) == 4
     assert not any(t.name == "line 1-3" for t in fig3d.data)
     assert_self_contained(h.run_page(four))
+
+
+def test_every_png_axis_has_a_unit(paper, monkeypatch, tmp_path):
+    """The PNG figures (reporting/figures.py) of a run, of runs overlaid and of a campaign: a
+    unit in parentheses on every axis label (a shared x axis: on the bottom row's)."""
+    from coulomb_formation.reporting import figures
+
+    saved = []
+    monkeypatch.setattr(figures, "_save", lambda fig, path, dpi: saved.append(fig) or path)
+    figures.paper_figures(paper, tmp_path)
+    figures.overlay_figure([("a", paper), ("b", paper)], tmp_path / "o.png", "two runs")
+    store = synthetic_store(paper)
+    _, stats, _ = campaign_statistics(store)
+    hours = store["time"].values / 3600
+    figures.envelopes_figure(hours, envelopes(store), tmp_path / "e.png", "envelopes")
+    figures.distributions_figure(stats, list(h.HISTOGRAMS), tmp_path / "d.png")
+    assert len(saved) >= 7  # 4 of the run, the overlay, the two of the campaign
+    problems = []
+    for fig in saved:
+        for ax in fig.axes:
+            shared = ax.get_shared_x_axes().get_siblings(ax)
+            xlabels = [a.get_xlabel() for a in shared]
+            if not any(UNIT.search(x) for x in xlabels):
+                problems.append(f"{ax.get_title() or fig}: x {xlabels}")
+            if not UNIT.search(ax.get_ylabel()):
+                problems.append(f"{ax.get_title() or fig}: y {ax.get_ylabel()!r}")
+    assert not problems, problems
