@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import xarray as xr
+from campaign_support import BATCH, DISPERSIONS, RUNS, SEED, SHORT
 
 import coulomb_formation
 import coulomb_formation.campaign.run as campaign_run
@@ -39,10 +40,6 @@ from coulomb_formation.control import allocation
 from coulomb_formation.errors import EXIT_CAMPAIGN_STALLED, CampaignStalled
 from coulomb_formation.scenario import load_scenario
 
-DISPERSIONS = [
-    'dispersions."initial.l12"={dist="uniform",low=40.5,high=41.5}',
-    'dispersions."initial.theta"={dist="normal",mean=0.1,std=0.01}',
-]
 SRC = str(Path(coulomb_formation.__file__).parents[1])
 
 #: Longest a hang-free campaign below may take (s), far above what one takes on a machine shared
@@ -181,8 +178,7 @@ def test_the_batch_program_is_compiled_once_for_all_threads():
 
 # --- the watchdog ---------------------------------------------------------------------------------
 
-SHORT = ["duration_h=0.5", "output_dt_s=300"]
-RUNS, BATCH, SEED = 10, 4, 7  # batches 0, 1, 2; batch 1 stalls
+# campaign_support: RUNS, BATCH = 10, 4: batches 0, 1, 2; batch 1 stalls
 #: A quick watchdog for the tests: 2 x the median batch time, at least 3 s.
 QUICK = {"STALL_MULTIPLE": 2.0, "STALL_FLOOR_S": 3.0}
 
@@ -203,15 +199,14 @@ executors.STALL_FLOOR_S = {QUICK["STALL_FLOOR_S"]}
 
 
 @pytest.fixture(scope="module")
-def scenario():
-    return load_scenario("paper", SHORT + DISPERSIONS)
+def scenario(campaign_scenario):
+    return campaign_scenario
 
 
 @pytest.fixture(scope="module")
-def uninterrupted(tmp_path_factory, scenario):
-    path = tmp_path_factory.mktemp("mc") / "whole.zarr"
-    run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, threads=2)
-    return open_campaign(path).load()
+def uninterrupted(campaign_store):
+    """The session's uninterrupted campaign of the same scenario, runs and batches (conftest.py)."""
+    return campaign_store[1]
 
 
 def _assert_same_store(ds, ref):
