@@ -28,4 +28,17 @@ GEO_RADIUS_M = (MU_EARTH / GEO_MEAN_MOTION**2) ** (1.0 / 3.0)
 #: The mean motion printed in the seed paper's Section 3, rad/s (the Moon's, docs/physics.md#e9).
 PAPER_PRINTED_MEAN_MOTION = 2.661699e-6
 
+#: Elementary charge, C (exact in the SI since 2019; CODATA 2018).
+ELEMENTARY_CHARGE_C = 1.602176634e-19
+
+#: Electron mass, kg (CODATA 2018).
+ELECTRON_MASS_KG = 9.1093837015e-31
+
+#: Atomic mass constant (1 u = 1 Da), kg (CODATA 2018). A proton is 1.007276467 u.
+ATOMIC_MASS_UNIT_KG = 1.66053906660e-27
+
+#: Earth's equatorial radius, m (IERS Conventions 2010, Table 1.1: 6378136.6 m), the radius of
+#: the cylindrical shadow of physics/plasma.py (docs/physics.md#plasma).
+EARTH_RADIUS_M = 6378136.6
+
 PI = math.pi

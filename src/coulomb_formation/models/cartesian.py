@@ -68,7 +68,8 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from coulomb_formation.constants import COULOMB_CONSTANT_CODATA, GEO_MEAN_MOTION, MU_EARTH
-from coulomb_formation.physics.coulomb import debye_factor, shielded_potential_factor
+from coulomb_formation.physics.coulomb import shielded_potential_factor
+from coulomb_formation.physics.electrostatics import pair_forces, pair_geometry
 
 Gravity = Literal["exact", "linear"]
 AXIS_NAMES = ("x", "y", "z")
@@ -188,19 +189,9 @@ def frame_acceleration(rho: Array, vel: Array, mean_motion: Array) -> Array:
     )
 
 
-def _pair_geometry(rho: Array):
-    """Differences d_ij = rho_i - rho_j (N, N, 3), distances (N, N) with 1 on the diagonal, mask."""
-    n = rho.shape[0]
-    d = rho[:, None, :] - rho[None, :, :]
-    eye = jnp.eye(n, dtype=bool)
-    r2 = jnp.sum(d**2, axis=-1)
-    r = jnp.sqrt(jnp.where(eye, 1.0, r2))  # safe for autodiff on the diagonal
-    return d, r, eye
-
-
 def pair_distances(rho: Array) -> Array:
     """Distances r_ij (N, N) in m, zero on the diagonal."""
-    _, r, eye = _pair_geometry(rho)
+    _, r, eye = pair_geometry(rho)
     return jnp.where(eye, 0.0, r)
 
 
@@ -209,16 +200,13 @@ def coulomb_forces(rho: Array, charges_C: Array, params: CartesianParams) -> Arr
 
     F_i = sum_j k_c q_i q_j h(r_ij)/r_ij^2 (rho_i - rho_j)/r_ij.
     """
-    d, r, eye = _pair_geometry(rho)
-    qq = charges_C[:, None] * charges_C[None, :]
-    mag = params.coulomb_constant * qq * debye_factor(r, params.debye_length_m) / r**2
-    mag = jnp.where(eye, 0.0, mag)
-    return jnp.sum((mag / r)[..., None] * d, axis=1)
+    d, r, eye = pair_geometry(rho)
+    return pair_forces(d, r, ~eye, charges_C, params.coulomb_constant, params.debye_length_m)
 
 
 def coulomb_energy(rho: Array, charges_C: Array, params: CartesianParams) -> Array:
     """Total Coulomb energy sum_{i<j} k_c q_i q_j e^(-r/lambda)/r, J (seed paper Eq. 10)."""
-    _, r, eye = _pair_geometry(rho)
+    _, r, eye = pair_geometry(rho)
     qq = charges_C[:, None] * charges_C[None, :]
     e = params.coulomb_constant * qq * shielded_potential_factor(r, params.debye_length_m) / r
     return 0.5 * jnp.sum(jnp.where(eye, 0.0, e))

@@ -127,8 +127,9 @@ def sphere_positions(rho: Array, layout: SphereLayout) -> Array:
     return layout.membership @ rho + layout.offsets_m
 
 
-def _sphere_pairs(positions: Array):
-    """Differences r_k - r_l (M, M, 3), distances (M, M) with 1 on the diagonal, diagonal mask."""
+def pair_geometry(positions: Array):
+    """Differences r_k - r_l (M, M, 3), distances (M, M) with 1 on the diagonal (so that they
+    and their derivatives stay finite there), and the diagonal mask."""
     m = positions.shape[0]
     d = positions[:, None, :] - positions[None, :, :]
     eye = jnp.eye(m, dtype=bool)
@@ -143,7 +144,7 @@ def elastance_matrix(
 
     docs/physics.md#electrostatics; lambda = inf is vacuum (Stevenson & Schaub 2013).
     """
-    _, r, eye = _sphere_pairs(positions)
+    _, r, eye = pair_geometry(positions)
     mutual = coulomb_constant * jnp.exp(-r / debye_length_m) / r
     self_term = coulomb_constant / (radii_m * (1.0 + radii_m / debye_length_m))
     return jnp.where(eye, jnp.diag(self_term), mutual)
@@ -216,11 +217,18 @@ def sphere_forces(
 
     Magnitude k_c q_k q_l h(r)/r^2 as physics/coulomb.py `coulomb_force`, positive = repulsive.
     """
-    d, r, _ = _sphere_pairs(positions)
+    d, r, _ = pair_geometry(positions)
     other = (membership @ membership.T) < 0.5  # also excludes the diagonal
+    return pair_forces(d, r, other, charges_C, coulomb_constant, debye_length_m)
+
+
+def pair_forces(d, r, mask, charges_C, coulomb_constant, debye_length_m) -> Array:
+    """sum_l k_c q_k q_l h(r_kl)/r_kl^2 (r_k - r_l)/r_kl over the pairs where ``mask`` (M, M)
+    is true (M, 3), N: the shielded law of physics/coulomb.py `coulomb_force`, from the
+    differences d and distances r of `pair_geometry`."""
     qq = charges_C[:, None] * charges_C[None, :]
     mag = coulomb_constant * qq * debye_factor(r, debye_length_m) / r**2
-    mag = jnp.where(other, mag, 0.0)
+    mag = jnp.where(mask, mag, 0.0)
     return jnp.sum((mag / r)[..., None] * d, axis=1)
 
 

@@ -44,16 +44,13 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from coulomb_formation.constants import EPSILON_0
-
-#: Elementary charge, C (exact, SI 2019; CODATA 2018).
-ELEMENTARY_CHARGE_C = 1.602176634e-19
-#: Electron mass, kg (CODATA 2018).
-ELECTRON_MASS_KG = 9.1093837015e-31
-#: Atomic mass constant (1 u = 1 Da), kg (CODATA 2018). A proton is 1.007276467 u.
-ATOMIC_MASS_UNIT_KG = 1.66053906660e-27
-#: Earth's equatorial radius, m (WGS 84 / IERS Conventions 2010 Table 1.1: 6378136.6 m).
-EARTH_RADIUS_M = 6378136.6
+from coulomb_formation.constants import (
+    ATOMIC_MASS_UNIT_KG,
+    EARTH_RADIUS_M,
+    ELECTRON_MASS_KG,
+    ELEMENTARY_CHARGE_C,
+    EPSILON_0,
+)
 
 Sunlight = Literal["always", "never", "equinox"]
 DebyeKind = Literal["electron", "combined"]
