@@ -511,6 +511,91 @@ def _print_modes(title: str, modes) -> None:
     console.print(table)
 
 
+def _parse_voltages(text: str, n_craft: int) -> list[float]:
+    """``V1,V2,...`` -> floats, one per craft; UserError naming --voltages otherwise."""
+    parts = [p.strip() for p in text.split(",")]
+    values = []
+    for p in parts:
+        try:
+            v = float(p)
+        except ValueError:
+            raise UserError(f"--voltages: {p!r} is not a number (give V1,V2,... in volts)") from None
+        if not np.isfinite(v):
+            raise UserError(f"--voltages: {p!r} is not a finite number")
+        values.append(v)
+    if len(values) != n_craft:
+        raise UserError(
+            f"--voltages: the scenario has {n_craft} craft, got {len(values)} potential"
+            f"{'s' if len(values) != 1 else ''} ({text!r})"
+        )
+    return values
+
+
+@app.command()
+def electrostatics(
+    scenario: Annotated[str, typer.Argument(help="built-in scenario name or TOML file")],
+    voltages: Annotated[
+        str, typer.Option("--voltages", help="craft potentials V1,V2,... in V (one per craft)")
+    ],
+    set_: SetOption = None,
+    json_: JsonOption = False,
+) -> None:
+    """Sphere charges, forces and torques of the craft at the scenario's initial positions, held
+    at the given potentials (multi-sphere method, docs/physics.md#electrostatics; Hill axes)."""
+    import json
+
+    from coulomb_formation.physics.electrostatics import solve_electrostatics
+    from coulomb_formation.scenario import load_scenario
+    from coulomb_formation.simulation import assemble
+
+    sc = load_scenario(scenario, set_ or [])
+    if sc.formation.model != "cartesian":
+        sc = load_scenario(scenario, [*(set_ or []), "formation.model=cartesian"])
+    v = _parse_voltages(voltages, sc.n_craft)
+    a = assemble(sc)
+    loop = a.loop
+    assert loop.layout is not None
+    p = loop.plant_params()
+    rho = np.asarray(a.x0)[:, :3]
+    out = solve_electrostatics(
+        rho, np.asarray(v, dtype=float), loop.layout, p.coulomb_constant, p.debye_length_m
+    )
+    owner = np.argmax(np.asarray(loop.layout.membership), axis=1)
+    q = np.asarray(out.sphere_charges_C)
+    result = {
+        "charges_C": [q[owner == c].tolist() for c in range(sc.n_craft)],
+        "forces_N": np.asarray(out.forces_N).tolist(),
+        "torques_Nm": np.asarray(out.torques_Nm).tolist(),
+    }
+    if not all(np.isfinite(np.asarray(x)).all() for x in result.values()):
+        raise UserError(
+            f"{sc.name}: the electrostatics have no solution at these positions (spheres of "
+            "different craft overlap)"
+        )
+    if json_:
+        typer.echo(json.dumps(result, allow_nan=False))
+        return
+    lam = float(p.debye_length_m)
+    console.print(
+        f"{sc.name}: {sc.n_craft} craft at their initial positions, Hill axes (x radial, y "
+        f"along-track, z orbit normal); Debye length {lam:g} m, k_c = "
+        f"{float(p.coulomb_constant):.10g} N m^2/C^2"
+    )
+    table = Table()
+    for col in ("craft", "V (kV)", "sphere charges (μC)", "Q (μC)", "force (N)", "torque (N m)"):
+        table.add_column(col, justify="right")
+    for c in range(sc.n_craft):
+        table.add_row(
+            str(c + 1),
+            f"{v[c] / 1e3:.6g}",
+            ", ".join(f"{x * 1e6:.6g}" for x in result["charges_C"][c]),
+            f"{sum(result['charges_C'][c]) * 1e6:.6g}",
+            "(" + ", ".join(f"{x:.4g}" for x in result["forces_N"][c]) + ")",
+            "(" + ", ".join(f"{x:.4g}" for x in result["torques_Nm"][c]) + ")",
+        )
+    console.print(table)
+
+
 def main() -> None:
     """Entry point of the ``coulomb`` console script: exit codes as in docs/errors.md."""
     enable_compilation_cache()

@@ -61,7 +61,50 @@ def summary(ds: xr.Dataset) -> dict[str, Any]:
         "status": ds.attrs.get("status", "completed"),
         "fault": _fault_record(ds),
     }
+    if "power" in ds:
+        out["actuation"] = actuation_summary(ds)
     return out
+
+
+SECONDS_PER_DAY = 86400.0
+
+
+def actuation_summary(ds: xr.Dataset) -> dict[str, Any]:
+    """Per craft (lists in craft order): peak and mean emitter power (W), energy per day (J:
+    the mean power over the run times 86 400 s), peak |V| (V), peak |emitter current| and its
+    limit (A), the fraction of samples with the emitter saturated, the largest quasi-static lag
+    (V) and the least emitter headroom (A) where the run has them (docs/actuation.md)."""
+    t = np.asarray(ds["time"].values, dtype=float)
+
+    def per_craft(name, fn):
+        if name not in ds:
+            return None
+        v = np.asarray(ds[name].transpose("time", "craft").values, dtype=float)
+        return [_num(fn(v[:, c])) for c in range(v.shape[1])]
+
+    def mean(v):
+        ok = np.isfinite(v)
+        if ok.sum() < 2:
+            return np.nan
+        return np.trapezoid(v[ok], t[ok]) / (t[ok][-1] - t[ok][0])
+
+    peak = lambda v: np.nanmax(np.abs(v)) if np.isfinite(v).any() else np.nan  # noqa: E731
+    mean_power = per_craft("power", mean)
+    limit = ds["emitter_current"].attrs.get("max_current_A")
+    return {
+        "kind": ds.attrs.get("actuation"),
+        "peak_power_W": per_craft("power", peak),
+        "mean_power_W": mean_power,
+        "energy_per_day_J": [None if p is None else p * SECONDS_PER_DAY for p in mean_power or []],
+        "peak_abs_potential_V": per_craft("potential", peak),
+        "peak_abs_emitter_current_A": per_craft("emitter_current", peak),
+        "max_current_A": None if limit is None else [_num(x) for x in np.atleast_1d(limit)],
+        "saturated_fraction": per_craft("saturated", np.mean),
+        "max_quasi_static_lag_V": per_craft("quasi_static_lag", peak),
+        "min_emitter_headroom_A": per_craft(
+            "emitter_headroom", lambda v: np.nanmin(v) if np.isfinite(v).any() else np.nan
+        ),
+    }
 
 
 def _fault_record(ds: xr.Dataset) -> dict[str, Any] | None:

@@ -65,8 +65,10 @@ def with_value(scenario: Scenario, key: str, value: float) -> Scenario:
 def _partition(a: Assembly):
     """The (loop, reduced x0) pytree split into array leaves and the static rest; the truth
     model's craft are placed from x0 inside the batch (`reduced_to_cartesian`), so that
-    ``initial.*`` keys can be dispersed on both models."""
-    dyn, static = eqx.partition((a.loop, a.initial_reduced), eqx.is_array)
+    ``initial.*`` keys can be dispersed on both models. The leaves the loop derives from others
+    (the plasma's Debye length, the charge limits: `ControlledLoop.without_derived`) are NaN:
+    the batch derives them from the dispersed values."""
+    dyn, static = eqx.partition((a.loop.without_derived(), a.initial_reduced), eqx.is_array)
     leaves, treedef = jax.tree_util.tree_flatten(dyn)
     return [np.asarray(leaf) for leaf in leaves], treedef, static
 

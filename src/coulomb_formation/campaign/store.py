@@ -15,6 +15,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
 import xarray as xr
 
@@ -47,7 +48,7 @@ def batch_dataset(plan: Plan, res: Batch, n_runs: int) -> xr.Dataset:
     """The runs of batch ``res`` below ``n_runs`` as a Dataset of the store's variables."""
     keep = res.runs < n_runs
     sol = res.solution
-    outputs = Outputs(*(None if v is None else v[keep] for v in sol.outputs))
+    outputs = Outputs(*jax.tree.map(lambda v: v[keep], tuple(sol.outputs)))
     ds = to_dataset(plan.scenario, plan.ts, sol.states[keep], outputs)
     ds.attrs = {}
     for key, values in res.values.items():

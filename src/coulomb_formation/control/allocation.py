@@ -82,11 +82,30 @@ def product_family(g_lengths, b):
     return u_p, n
 
 
-def _normalised_charge_sq(u, q_max):
-    """max_i q_i^2 / q_max_i^2 of the charges realizing u; inf where u is not realizable."""
+class PotentialLimit(eqx.Module):
+    """The potential limit as the law is told it on the truth model with potential actuation
+    (docs/actuation.md, "What the law is told"): the craft potentials of charges q are
+    V = E q, E = C^-1 the inverse of the formation's capacitance matrix at the current positions
+    (docs/physics.md#electrostatics), and |V_i| <= max_potential_V_i.
+
+    elastance: E (N, N), V/C; max_potential_V: (N,), V.
+    """
+
+    elastance: jax.Array
+    max_potential_V: jax.Array
+
+
+def _normalised_charge_sq(u, q_max, potential: PotentialLimit | None = None):
+    """max_i q_i^2 / q_max_i^2 of the charges realizing u; with a ``potential`` limit instead
+    max_i V_i^2 / V_max_i^2, V = E q; inf where u is not realizable. Both are invariant under
+    q -> -q, the sign that the products leave open."""
     q12, q13, q23 = u[..., 0], u[..., 1], u[..., 2]
-    q_sq = jnp.stack([q12 * q13 / q23, q12 * q23 / q13, q13 * q23 / q12], -1)
-    cost = jnp.max(jnp.abs(q_sq) / q_max**2, axis=-1)
+    if potential is None:
+        q_sq = jnp.stack([q12 * q13 / q23, q12 * q23 / q13, q13 * q23 / q12], -1)
+        cost = jnp.max(jnp.abs(q_sq) / q_max**2, axis=-1)
+    else:
+        v = charges_from_products(u) @ potential.elastance.T
+        cost = jnp.max(v**2 / potential.max_potential_V**2, axis=-1)
     ok = is_realizable(u) & jnp.isfinite(cost)
     return jnp.where(ok, cost, jnp.inf)
 
@@ -120,8 +139,56 @@ def is_tension(u):
     return (u[..., 0] < 0) & (u[..., 2] < 0) & (u[..., 1] > 0)
 
 
+#: Newton steps that move a charge candidate to the potentials' (`_potential_candidates`).
+_POTENTIAL_NEWTON_STEPS = 6
+
+
+def _potential_candidates(alpha0, u_p, n, potential: PotentialLimit, i, j):
+    """alpha0 (k,) moved by Newton's method to a root of r(alpha) = (V_i/V_max_i)^2 - 1 (``j``
+    None: the budget edge of craft i) or (V_i/V_max_i)^2 - (V_j/V_max_j)^2 (a crossing), with
+    V = E q(alpha) the potentials of the member u_p + alpha n; where it does not converge (or
+    leaves the realizable interval) alpha0 is kept.
+
+    q_k^2 = u_a u_b / u_c gives dq_k/dalpha = (q_k / 2)(n_a/u_a + n_b/u_b - n_c/u_c) in closed
+    form (`_CHARGE_SQ`), so r' = 2 sum over the two terms of V V' / V_max^2, V' = E q'.
+    """
+    e, v_max = potential.elastance, potential.max_potential_V
+
+    def residual(alpha):
+        u = u_p + alpha * n
+        q = charges_from_products(u)
+        dq = jnp.stack(
+            [q[k] / 2 * (n[a] / u[a] + n[b] / u[b] - n[c] / u[c]) for k, (a, b, c) in
+             enumerate(_CHARGE_SQ)]
+        )  # fmt: skip
+        v, dv = e @ q, e @ dq
+        r = (v[i] / v_max[i]) ** 2 - (1.0 if j is None else (v[j] / v_max[j]) ** 2)
+        dr = 2 * v[i] * dv[i] / v_max[i] ** 2 - (0.0 if j is None else 2 * v[j] * dv[j] / v_max[j] ** 2)
+        return r, dr
+
+    def step(_, a):
+        r, dr = residual(a)
+        return a - r / jnp.where(dr == 0, jnp.nan, dr)
+
+    def refine(a0):
+        a = jax.lax.fori_loop(0, _POTENTIAL_NEWTON_STEPS, step, a0)
+        r, _ = residual(a)
+        ok = jnp.isfinite(a) & (jnp.abs(r) <= 1e-9)
+        return jnp.where(ok, a, a0)
+
+    return jax.vmap(refine)(alpha0)
+
+
 def min_max_charge_member(
-    u_p, n, q_max, *, prefer_tension=True, stiffness_row=None, min_stiffness=0.0, stiffen=False
+    u_p,
+    n,
+    q_max,
+    *,
+    prefer_tension=True,
+    stiffness_row=None,
+    min_stiffness=0.0,
+    stiffen=False,
+    potential: PotentialLimit | None = None,
 ):
     """alpha of the realizable member of u_p + alpha n whose largest |q_i| / q_max_i is smallest.
 
@@ -139,6 +206,13 @@ def min_max_charge_member(
     of all. Where ``stiffen`` is true (and c is given), instead the member of largest stiffness
     c . u within the limits, if there is one: c . u is linear in alpha, so it lies on an edge of
     the budget, a root of u_a u_b = q_max_i^2 u_c (q_i^2 = q_max_i^2), six more candidates.
+    With a ``potential`` limit (q_max then the charges that reach V_max alone, V_max_i / E_ii)
+    the cost and "within the limits" are those of the potentials V = E q
+    (`_normalised_charge_sq`), and the crossings and the budget edges are moved from the charges'
+    to the potentials' (|V_i| / V_max_i = |V_j| / V_max_j, |V_i| = V_max_i) by Newton's method
+    from the charge candidates (`_potential_candidates`): the mutual terms of E are a few per
+    cent at the formation's spacing, so a few steps converge; a candidate that does not keeps
+    its charge value. The stationary points stay those of the charges.
     """
     p = u_p
     cands = []
@@ -147,6 +221,11 @@ def min_max_charge_member(
             den = n[a] * q_max[j] - sign * n[b] * q_max[i]
             num = p[a] * q_max[j] - sign * p[b] * q_max[i]
             cands.append(jnp.where(den == 0, jnp.nan, -num / jnp.where(den == 0, 1.0, den))[None])
+    if potential is not None:
+        pairs = [(i, j) for (i, j), _ in _CROSSINGS for _sign in (1.0, -1.0)]
+        cands = [
+            _potential_candidates(c, p, n, potential, i, j) for c, (i, j) in zip(cands, pairs)
+        ]
     for a, b, c in _CHARGE_SQ:
         cands.append(
             _quadratic_roots(
@@ -163,14 +242,15 @@ def min_max_charge_member(
         # the edges of the budget, q_i^2 = q_max_i^2: u_a u_b = q_max_i^2 u_c
         for i, (a, b, c) in enumerate(_CHARGE_SQ):
             qm2 = q_max[i] ** 2
-            cands.append(
-                _quadratic_roots(
-                    n[a] * n[b], p[a] * n[b] + n[a] * p[b] - qm2 * n[c], p[a] * p[b] - qm2 * p[c]
-                )
+            edge = _quadratic_roots(
+                n[a] * n[b], p[a] * n[b] + n[a] * p[b] - qm2 * n[c], p[a] * p[b] - qm2 * p[c]
             )
+            if potential is not None:
+                edge = _potential_candidates(edge, p, n, potential, i, None)
+            cands.append(edge)
     alpha = jnp.concatenate(cands)
     u = p[None, :] + alpha[:, None] * n[None, :]
-    cost = _normalised_charge_sq(u, q_max)
+    cost = _normalised_charge_sq(u, q_max, potential)
     cost = jnp.where(jnp.isnan(alpha), jnp.inf, cost)
     best = jnp.argmin(cost)
     if prefer_tension:
@@ -226,6 +306,7 @@ def allocate_charges(
     stiffness_row=None,
     min_stiffness=0.0,
     stiffen=False,
+    potential: PotentialLimit | None = None,
 ):
     """Realizable charges within |q_i| <= q_max_i that give g_l u = b, or the best achievable.
 
@@ -236,7 +317,8 @@ def allocate_charges(
     on the line most stiffly within the limits). If even that member exceeds a limit, scale all
     charges by 1/sqrt(J): the products, hence the achieved accelerations, are then the demanded
     ones times fraction = 1/J < 1, in the demanded direction, with the most-loaded craft at its
-    limit.
+    limit. With a ``potential`` limit (`PotentialLimit`) the limits are |V_i| <= V_max_i on the
+    potentials V = E q instead (the scaling keeps the charges' ratios, so V scales with them).
     """
     q_max = jnp.broadcast_to(jnp.asarray(q_max, dtype=float), (3,))
     u_p, n = product_family(g_lengths, b)
@@ -248,9 +330,10 @@ def allocate_charges(
         stiffness_row=stiffness_row,
         min_stiffness=min_stiffness,
         stiffen=stiffen,
+        potential=potential,
     )
     u = u_p + alpha * n
-    j = _normalised_charge_sq(u, q_max)
+    j = _normalised_charge_sq(u, q_max, potential)
     q = charges_from_products(u)
     q = jnp.where(jnp.linalg.norm(b) > 0, q, 0.0)
     fraction = jnp.where(j > 1.0, 1.0 / j, 1.0)

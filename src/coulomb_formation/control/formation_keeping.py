@@ -140,6 +140,7 @@ def length_loop_charges(t, x, ctx: ControlContext, l_ref, l_ref_dot):
         stiffness_row=row,
         min_stiffness=least,
         stiffen=growing,
+        potential=ctx.potential_limit,
     ).charges
 
 

@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import pydantic
 
+from coulomb_formation.control.allocation import PotentialLimit
 from coulomb_formation.errors import unknown_name
 from coulomb_formation.models.collinear import CollinearParams
 
@@ -45,7 +46,12 @@ class ControlContext(eqx.Module):
     (3,), inf when unlimited; middle_offset: on the truth model with three craft, craft 2's offset
     from the line through craft 1 and 3 and its rate, (r_perp, r_perp') (6,) in m and m/s in the
     Hill frame (`conversions.middle_craft_offset_state`), which the reduced state does not
-    contain; None on the reduced model, where craft 2 is on the line by construction.
+    contain; None on the reduced model, where craft 2 is on the line by construction;
+    potential_limit: on the truth model with ``actuation.kind = "potential"``, the potential
+    limit on the formation's potentials V = E q (`allocation.PotentialLimit`; E from the
+    capacitance of the whole formation at the current positions), with charge_limit_C the
+    charges that reach it alone, V_max_i / E_ii; None otherwise (docs/actuation.md, "What the
+    law is told").
     """
 
     params: CollinearParams
@@ -54,6 +60,7 @@ class ControlContext(eqx.Module):
     disturbance: Callable = eqx.field(static=False)
     charge_limit_C: jax.Array = eqx.field(default_factory=lambda: jnp.full(3, jnp.inf))
     middle_offset: jax.Array | None = None
+    potential_limit: PotentialLimit | None = None
 
 
 Law = Callable[[Any, jax.Array, ControlContext], jax.Array]

@@ -214,8 +214,14 @@ def coulomb_energy(rho: Array, charges_C: Array, params: CartesianParams) -> Arr
 
 def accelerations(y: Array, charges_C: Array, params: CartesianParams) -> Array:
     """rho_i'' for every craft, (N, 3) in m/s^2."""
+    return accelerations_from_forces(y, coulomb_forces(y[:, :3], charges_C, params), params)
+
+
+def accelerations_from_forces(y: Array, forces_N: Array, params: CartesianParams) -> Array:
+    """rho_i'' (N, 3), m/s^2, under gravity, the frame terms and the forces (N, 3) in N (e.g.
+    the multi-sphere forces of models/actuation.py)."""
     rho, vel = y[:, :3], y[:, 3:]
-    f_c = coulomb_forces(rho, charges_C, params) / params.masses_kg[:, None]
+    f_c = forces_N / params.masses_kg[:, None]
     return (
         gravity_acceleration(rho, params) + frame_acceleration(rho, vel, params.mean_motion) + f_c
     )

@@ -69,50 +69,87 @@ class SphereLayout(eqx.Module):
         return self.membership.shape[-2]
 
 
+def layout_problems(
+    spheres: Sequence[Sequence[tuple[Sequence[float], float]]],
+) -> list[tuple[int, int | None, str]]:
+    """What is wrong with a layout (a list per craft of (offset_m (3,), radius_m) pairs):
+    (craft index, sphere index or None for the craft as a whole, message), 0-based; [] if
+    nothing.
+
+    The rules: every craft has a sphere; radii are > 0 and finite; offsets are three finite
+    numbers; no sphere's centre lies inside another sphere of the same craft
+    (|d_k - d_l| < max(R_k, R_l)); each craft's own (vacuum) elastance block is positive
+    definite. Spheres may touch or partly overlap, as MSM models often do.
+    """
+    problems: list[tuple[int, int | None, str]] = []
+    for c, craft in enumerate(spheres):
+        if len(craft) == 0:
+            problems.append((c, None, "needs at least one sphere"))
+            continue
+        good = True
+        for k, (offset, radius) in enumerate(craft):
+            d = np.asarray(offset, dtype=float)
+            if d.shape != (3,) or not np.all(np.isfinite(d)):
+                problems.append((c, k, "offset_m must be 3 finite numbers"))
+                good = False
+            if not (np.isfinite(radius) and radius > 0):
+                problems.append((c, k, "radius_m must be > 0 and finite"))
+                good = False
+        if not good:
+            continue
+        off = np.array([np.asarray(o, dtype=float) for o, _ in craft])
+        rad = np.array([float(r) for _, r in craft])
+        for k in range(len(rad)):
+            for m in range(k + 1, len(rad)):
+                dist = float(np.linalg.norm(off[k] - off[m]))
+                if dist < max(rad[k], rad[m]):
+                    problems.append(
+                        (
+                            c,
+                            m,
+                            f"{dist:g} m from sphere {k + 1}, a centre inside the other sphere "
+                            f"(radii {rad[k]:g}, {rad[m]:g} m)",
+                        )
+                    )
+        if len(problems) and problems[-1][0] == c:
+            continue
+        d = np.linalg.norm(off[:, None, :] - off[None, :, :], axis=-1)
+        block = np.where(np.eye(len(rad), dtype=bool), 1.0 / rad, 1.0 / np.where(d > 0, d, 1))
+        if np.linalg.eigvalsh(block)[0] <= 0:
+            problems.append((c, None, "its spheres' elastance is not positive definite"))
+    return problems
+
+
 def sphere_layout(
     spheres: Sequence[Sequence[tuple[Sequence[float], float]]],
 ) -> SphereLayout:
     """Layout from a list per craft of (offset_m (3,), radius_m) pairs; each craft needs one.
 
-    Raises ValueError for a craft without spheres, a non-positive or non-finite radius, an offset
-    that is not three finite numbers, two spheres of one craft with a centre inside the other
-    (|d_k - d_l| < max(R_k, R_l)), or a craft whose own (vacuum) elastance block is not positive
-    definite. Spheres may touch or partly overlap, as MSM models often do.
+    ValueError naming the craft and sphere (1-based) for what `layout_problems` finds.
     """
-    offsets, radii, owner = [], [], []
-    for c, craft in enumerate(spheres):
-        if len(craft) == 0:
-            raise ValueError(f"craft {c + 1}: needs at least one sphere")
-        for k, (offset, radius) in enumerate(craft):
-            d = np.asarray(offset, dtype=float)
-            if d.shape != (3,) or not np.all(np.isfinite(d)):
-                raise ValueError(
-                    f"craft {c + 1}, sphere {k + 1}: offset_m must be 3 finite numbers"
-                )
-            if not (np.isfinite(radius) and radius > 0):
-                raise ValueError(f"craft {c + 1}, sphere {k + 1}: radius_m must be > 0")
-            offsets.append(d)
-            radii.append(float(radius))
-            owner.append(c)
-    off, rad, own = np.array(offsets), np.array(radii), np.array(owner)
-    for k in range(len(rad)):
-        for m in range(k + 1, len(rad)):
-            dist = float(np.linalg.norm(off[k] - off[m]))
-            if own[k] == own[m] and dist < max(rad[k], rad[m]):
-                raise ValueError(
-                    f"craft {own[k] + 1}: spheres {k + 1} and {m + 1} are {dist:g} m apart, one "
-                    f"centre inside the other sphere (radii {rad[k]:g}, {rad[m]:g} m)"
-                )
-    for c in range(len(spheres)):
-        idx = np.flatnonzero(own == c)
-        d = np.linalg.norm(off[idx, None, :] - off[None, idx, :], axis=-1)
-        block = np.where(np.eye(len(idx), dtype=bool), 1.0 / rad[idx], 1.0 / np.where(d > 0, d, 1))
-        if np.linalg.eigvalsh(block)[0] <= 0:
-            raise ValueError(f"craft {c + 1}: its spheres' elastance is not positive definite")
-    membership = (own[:, None] == np.arange(len(spheres))[None, :]).astype(float)
+    problems = layout_problems(spheres)
+    if problems:
+        c, k, msg = problems[0]
+        where = f"craft {c + 1}" + ("" if k is None else f", sphere {k + 1}")
+        raise ValueError(f"{where}: {msg}")
+    offsets = [np.asarray(o, dtype=float) for craft in spheres for o, _ in craft]
+    radii = [float(r) for craft in spheres for _, r in craft]
+    owner = np.array([c for c, craft in enumerate(spheres) for _ in craft])
+    membership = (owner[:, None] == np.arange(len(spheres))[None, :]).astype(float)
     return SphereLayout(
-        offsets_m=jnp.asarray(off), radii_m=jnp.asarray(rad), membership=jnp.asarray(membership)
+        offsets_m=jnp.asarray(np.array(offsets)),
+        radii_m=jnp.asarray(np.array(radii)),
+        membership=jnp.asarray(membership),
     )
+
+
+def craft_extents_m(layout_spheres: Sequence[Sequence[tuple[Sequence[float], float]]]) -> list:
+    """max_k (|d_k| + R_k) of each craft, m: the radius of the ball about its centre of mass
+    that holds all its spheres (the contact distance of two craft is the sum of theirs)."""
+    return [
+        max(float(np.linalg.norm(np.asarray(d, dtype=float))) + float(r) for d, r in craft)
+        for craft in layout_spheres
+    ]
 
 
 def single_sphere_layout(radii_m: ArrayLike) -> SphereLayout:
@@ -222,14 +259,20 @@ def sphere_forces(
     return pair_forces(d, r, other, charges_C, coulomb_constant, debye_length_m)
 
 
-def pair_forces(d, r, mask, charges_C, coulomb_constant, debye_length_m) -> Array:
-    """sum_l k_c q_k q_l h(r_kl)/r_kl^2 (r_k - r_l)/r_kl over the pairs where ``mask`` (M, M)
-    is true (M, 3), N: the shielded law of physics/coulomb.py `coulomb_force`, from the
-    differences d and distances r of `pair_geometry`."""
+def pair_force_vectors(d, r, mask, charges_C, coulomb_constant, debye_length_m) -> Array:
+    """Force on sphere k from sphere l, k_c q_k q_l h(r_kl)/r_kl^2 (r_k - r_l)/r_kl, where
+    ``mask`` (M, M) is true, else 0 (M, M, 3), N: the shielded law of physics/coulomb.py
+    `coulomb_force`, from the differences d and distances r of `pair_geometry`."""
     qq = charges_C[:, None] * charges_C[None, :]
     mag = coulomb_constant * qq * debye_factor(r, debye_length_m) / r**2
     mag = jnp.where(mask, mag, 0.0)
-    return jnp.sum((mag / r)[..., None] * d, axis=1)
+    return (mag / r)[..., None] * d
+
+
+def pair_forces(d, r, mask, charges_C, coulomb_constant, debye_length_m) -> Array:
+    """The force on each sphere from the others where ``mask`` (`pair_force_vectors` summed
+    over l), (M, 3), N."""
+    return jnp.sum(pair_force_vectors(d, r, mask, charges_C, coulomb_constant, debye_length_m), 1)
 
 
 class Electrostatics(eqx.Module):
@@ -279,3 +322,32 @@ def craft_capacitance(
     pos = sphere_positions(rho, layout)
     s = elastance_matrix(pos, layout.radii_m, coulomb_constant, debye_length_m)
     return capacitance_matrix(s, layout.membership)
+
+
+def isolated_capacitance(
+    layout: SphereLayout, coulomb_constant: ArrayLike, debye_length_m: ArrayLike
+) -> Array:
+    """Capacitance of each craft alone (N,), F: C_c = 1_c^T S_c^-1 1_c with S_c its own spheres'
+    block of S (the mutual terms between craft dropped). One sphere: R (1 + R/lambda) / k_c,
+    the isolated sphere of physics/coulomb.py `sphere_charge`."""
+    s = elastance_matrix(layout.offsets_m, layout.radii_m, coulomb_constant, debye_length_m)
+    p = layout.membership
+    own = (p @ p.T) > 0.5
+    return jnp.sum(p * spd_solve(jnp.where(own, s, 0.0), p), axis=0)
+
+
+def craft_pair_forces(
+    rho: Array,
+    charges_C: Array,
+    layout: SphereLayout,
+    coulomb_constant: ArrayLike,
+    debye_length_m: ArrayLike,
+) -> Array:
+    """Force on craft i from craft j (N, N, 3), N: the sum of the pairwise sphere forces between
+    their spheres (module docstring), zero on the diagonal; ``charges_C`` are the sphere
+    charges (M,). Summed over j it is the force on craft i of `solve_electrostatics`."""
+    pos = sphere_positions(rho, layout)
+    d, r, _ = pair_geometry(pos)
+    p = layout.membership
+    f_kl = pair_force_vectors(d, r, (p @ p.T) < 0.5, charges_C, coulomb_constant, debye_length_m)
+    return jnp.einsum("ki,kla,lj->ija", p, f_kl, p)

@@ -260,3 +260,27 @@ def sunlit_fraction(
     along = p @ s
     perp = jnp.linalg.norm(p - along[:, None] * s[None, :], axis=-1)
     return jnp.where((along < 0) & (perp < earth_radius_m), 0.0, 1.0)
+
+
+class Environment(eqx.Module):
+    """The plasma around a formation and its sunlight, as the truth model uses them (a pytree).
+
+    plasma: `Plasma`; sun_angle_rad: phi0 of `sun_direction`; sunlight (static): "always",
+    "never" or "equinox"; debye (static): the kind of `debye_length` that gives the model's
+    Debye length, or None where the scenario gives its own (``physics.debye_length_m``).
+    """
+
+    plasma: Plasma
+    sun_angle_rad: Array
+    sunlight: Sunlight = eqx.field(static=True, default="always")
+    debye: DebyeKind | None = eqx.field(static=True, default=None)
+
+    def sunlit(self, t_s, rho: Array, mean_motion, orbit_radius_m) -> Array:
+        """`sunlit_fraction` of craft at Hill positions rho (N, 3) at time t (N,)."""
+        return sunlit_fraction(
+            t_s, rho, mean_motion, orbit_radius_m, self.sunlight, self.sun_angle_rad
+        )
+
+    def debye_length_m(self) -> Array:
+        """The plasma's Debye length (`debye_length` of kind ``debye``; electron if None), m."""
+        return debye_length(self.plasma, self.debye or "electron")

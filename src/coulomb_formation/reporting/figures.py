@@ -40,9 +40,10 @@ def _save(fig: Figure, path: Path, dpi: int) -> Path:
 
 def paper_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
     """Write fig3_lengths.png, fig4_angles.png, fig5_charge_products.png, fig6_forces.png of a
-    run with reduced states (none for a truth-model run of other than three craft)."""
+    run with reduced states (none for a truth-model run of other than three craft), and the
+    `actuation_figures` of a run that has them."""
     if "l12" not in ds:
-        return []
+        return actuation_figures(ds, folder)
     folder = Path(folder)
     hours = ds["time"].values / 3600.0
     name = ds.attrs.get("scenario", "")
@@ -101,6 +102,57 @@ def paper_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
                 )
                 ax.legend()
         paths.append(_save(fig, folder / filename, dpi=120))
+    return paths + actuation_figures(ds, folder)
+
+
+def actuation_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
+    """fig7_potentials.png (craft potentials and their commands, kV, with the potential limit)
+    and fig8_power.png (emitter power, W, and emitter current, mA, with its limit) of a
+    truth-model run with actuation (result.nc ``potential``, ``power``); none otherwise."""
+    if "potential" not in ds or "power" not in ds:
+        return []
+    folder = Path(folder)
+    hours = ds["time"].values / 3600.0
+    name = ds.attrs.get("scenario", "")
+    craft = ds["craft"].values
+
+    def per_craft(var, scale=1.0):
+        v = ds[var].transpose("time", "craft").values * scale
+        return [(f"craft {c}", v[:, i]) for i, c in enumerate(craft)]
+
+    fig = Figure(figsize=(6.4, 4.0), layout="constrained")
+    ax = fig.subplots()
+    panel(ax, hours, per_craft("potential", 1e-3), "potential (kV)", f"Craft potentials — {name}")
+    if "commanded_potential" in ds:
+        cmd = ds["commanded_potential"].transpose("time", "craft").values * 1e-3
+        for i in range(cmd.shape[1]):
+            label = "commands (dotted)" if i == 0 else None
+            ax.plot(hours, cmd[:, i], lw=0.8, ls=":", color=f"C{i}", label=label)
+    cmd_attrs = ds["commanded_potential"].attrs if "commanded_potential" in ds else {}
+    limit = cmd_attrs.get("max_potential_V")
+    if limit is not None and np.isfinite(limit):
+        for sign in (1, -1):
+            label = f"±{limit / 1e3:g} kV limit" if sign == 1 else None
+            ax.axhline(sign * limit * 1e-3, color="k", lw=0.8, ls="--", label=label)
+    ax.legend()
+    paths = [_save(fig, folder / "fig7_potentials.png", dpi=120)]
+    fig = Figure(figsize=(6.4, 6.0), layout="constrained")
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    panel(top, hours, per_craft("power"), "emitter power (W)", f"Emitter power — {name}")
+    panel(
+        bottom,
+        hours,
+        per_craft("emitter_current", 1e3),
+        "emitter current (mA)",
+        "Emitter current (+ = positive charge gained)",
+    )
+    limits = np.atleast_1d(ds["emitter_current"].attrs.get("max_current_A", [np.inf]))
+    for lim in np.unique(limits[np.isfinite(limits)]):
+        for sign in (1, -1):
+            label = f"±{lim * 1e3:g} mA limit" if sign == 1 else None
+            bottom.axhline(sign * lim * 1e3, color="k", lw=0.8, ls="--", label=label)
+    bottom.legend()
+    paths.append(_save(fig, folder / "fig8_power.png", dpi=120))
     return paths
 
 

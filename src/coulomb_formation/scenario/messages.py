@@ -47,10 +47,10 @@ def _resolve_loc(root: type[BaseModel] | None, loc: tuple) -> tuple[list[str], A
         if isinstance(part, int):
             if shown:
                 shown[-1] += f"[{part}]"
-            table = None
+            table = table[1] if isinstance(table, tuple) and table[0] == "list" else None
         elif isinstance(table, list):  # a union: `part` names the member
             table = next((m for m in table if _is_model(m) and part in _tags_of(m)), None)
-        elif isinstance(table, tuple):  # a table of user-named entries: `part` is the name
+        elif isinstance(table, tuple) and table[0] == "dict":  # user-named entries: the name
             shown.append(str(part))
             table = _table_of(table[1])
         elif _is_model(table) and part in table.model_fields:
@@ -65,12 +65,16 @@ def _resolve_loc(root: type[BaseModel] | None, loc: tuple) -> tuple[list[str], A
 def _table_of(annotation: Any) -> Any:
     if typing.get_origin(annotation) is dict:
         return ("dict", typing.get_args(annotation)[1])
+    if typing.get_origin(annotation) is list:  # an array of tables: the index comes next
+        return ("list", _table_of(typing.get_args(annotation)[0]))
     if typing.get_origin(annotation) is typing.Annotated:
         return _table_of(typing.get_args(annotation)[0])
-    members = _union_members(annotation)
+    members = [m for m in _union_members(annotation) if m is not type(None)]  # Optional[...]
     if len(members) > 1:
         return [_table_of(m) if typing.get_origin(m) is typing.Annotated else m for m in members]
-    return members[0] if _is_model(members[0]) else None
+    if _is_model(members[0]):
+        return members[0]
+    return _table_of(members[0]) if members[0] is not annotation else None
 
 
 def _tags_of(model: type[BaseModel]) -> set[Any]:

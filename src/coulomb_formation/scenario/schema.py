@@ -19,6 +19,7 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field
 
 from coulomb_formation.constants import COULOMB_CONSTANT_CODATA, GEO_MEAN_MOTION, MU_EARTH
+from coulomb_formation.physics.electrostatics import craft_extents_m, layout_problems
 from coulomb_formation.scenario.keys import KeyPathError, get_key
 from coulomb_formation.scenario.messages import ScenarioError, format_errors
 
@@ -56,9 +57,12 @@ class Orbit(_Section):
 
 
 class Physics(_Section):
+    """Coulomb constant and Debye length. Without ``debye_length_m`` the Debye length follows
+    from ``[plasma]`` (`Plasma.debye`; docs/physics.md#plasma), else it is inf (vacuum)."""
+
     coulomb_constant: PositiveFinite = Field(COULOMB_CONSTANT_CODATA, description="N m^2/C^2")
     debye_length_m: Annotated[float, Field(gt=0, allow_inf_nan=True)] = Field(
-        math.inf, description="Debye length, m; inf = vacuum"
+        math.inf, description="Debye length, m; inf = vacuum; default: from [plasma], else inf"
     )
 
     @pydantic.field_validator("debye_length_m")
@@ -69,6 +73,21 @@ class Physics(_Section):
         return v
 
 
+Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+
+
+class Sphere(_Section):
+    """One conducting sphere of a craft (docs/actuation.md, docs/physics.md#electrostatics):
+    its centre's offset from the craft's centre of mass in the body frame, which is aligned with
+    the Hill frame (attitude is not modelled), and its radius."""
+
+    offset_m: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="m, Hill axes")
+    radius_m: PositiveFinite = Field(description="m")
+
+
+Spheres = Annotated[list[Sphere], Field(min_length=1)]
+
+
 class Formation(_Section):
     model: Literal["collinear", "cartesian"] = Field(
         "collinear",
@@ -76,16 +95,20 @@ class Formation(_Section):
     )
     mass_kg: PositiveFinite = Field(100.0, description="mass of each craft, kg")
     radius_m: PositiveFinite = Field(1.0, description="radius of each craft's sphere, m")
+    spheres: Spheres | None = Field(
+        None,
+        description="cartesian model: every craft's spheres (default: one sphere of radius_m "
+        "at the centre); [[craft]] spheres overrides it per craft",
+    )
     max_potential_V: Annotated[float, Field(gt=0)] = Field(
-        math.inf, description="largest |sphere potential|, V; inf = no limit"
+        math.inf,
+        description="largest |craft potential|, V; inf = no limit (the law's charge limit; with "
+        "actuation.kind = 'potential' the commanded potentials are clipped to it)",
     )
     gravity: Literal["exact", "linear"] = Field(
         "exact",
         description="cartesian model: exact two-body or linear (Clohessy-Wiltshire) gravity",
     )
-
-
-Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 
 
 class Craft(_Section):
@@ -95,6 +118,92 @@ class Craft(_Section):
     velocity_mps: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
     mass_kg: PositiveFinite | None = Field(None, description="kg; default formation.mass_kg")
     radius_m: PositiveFinite | None = Field(None, description="m; default formation.radius_m")
+    spheres: Spheres | None = Field(
+        None, description="this craft's spheres; default formation.spheres, else one of radius_m"
+    )
+
+
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=True)]
+NonNegativeFinite = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+class Actuation(_Section):
+    """How the law's charges are realised (docs/actuation.md, docs/physics.md#actuation).
+
+    ``charge`` (default): the craft carry the law's charges (ideal). ``potential``: they become
+    potential commands C^-1 Q_law (C the formation's capacitance matrix, clipped to
+    formation.max_potential_V), held by an emitter of |current| <= ``max_current_A`` against the
+    ``[plasma]`` currents (0: no emitter, the craft floats), in the quasi-static limit of a local
+    loop of time constant ``loop_time_constant_s``. Cartesian model only.
+    """
+
+    kind: Literal["charge", "potential"] = "charge"
+    max_current_A: NonNegative | Annotated[list[NonNegative], Field(min_length=1)] = Field(
+        math.inf, description="emitter current limit, A, one for all or one per craft; inf: none"
+    )
+    loop_time_constant_s: PositiveFinite = Field(
+        1e-3, description="time constant of the emitter's local potential loop, s"
+    )
+
+    @pydantic.field_validator("max_current_A")
+    @classmethod
+    def _not_nan(cls, v: float | list[float]) -> float | list[float]:
+        if any(math.isnan(x) for x in (v if isinstance(v, list) else [v])):
+            raise ValueError("must be a number >= 0 or inf, not nan")
+        return v
+
+    def max_current(self, n_craft: int) -> list[float]:
+        """The emitter limit of each of ``n_craft`` craft, A."""
+        v = self.max_current_A
+        return [float(x) for x in v] if isinstance(v, list) else [float(v)] * n_craft
+
+
+class Plasma(_Section):
+    """The plasma around the formation (docs/physics.md#plasma): a Maxwellian electron-ion
+    plasma (temperatures in eV), photoemission of sunlit surfaces, and when the craft are lit.
+
+    ``sunlight``: "always", "never" or "equinox" (cylindrical Earth shadow, the Sun in the orbit
+    plane at ``sun_angle_rad`` from the Hill +x axis toward +y at t = 0). ``debye``: the Debye
+    length that ``physics.debye_length_m`` defaults to, "electron" sqrt(eps0 kT_e / (n_e e^2)) or
+    "combined" with the ions.
+    """
+
+    electron_density_m3: NonNegativeFinite
+    electron_temperature_eV: PositiveFinite
+    ion_density_m3: NonNegativeFinite | None = Field(
+        None, description="m^-3; default electron_density_m3"
+    )
+    ion_temperature_eV: PositiveFinite | None = Field(
+        None, description="eV; default electron_temperature_eV"
+    )
+    ion_mass_amu: PositiveFinite = Field(1.0, description="ion mass, u (a proton: 1.00728)")
+    photo_current_A_m2: NonNegativeFinite = Field(
+        2e-5, description="photoelectron current density of a sunlit surface, A/m^2"
+    )
+    photo_temperature_eV: PositiveFinite = 2.0
+    sunlight: Literal["always", "never", "equinox"] = "always"
+    sun_angle_rad: Finite = 0.0
+    debye: Literal["electron", "combined"] = "electron"
+
+    def model(self):
+        """The `physics.plasma.Plasma` pytree of these values."""
+        from coulomb_formation.physics.plasma import make_plasma
+
+        return make_plasma(
+            self.electron_density_m3,
+            self.electron_temperature_eV,
+            self.ion_density_m3,
+            self.ion_temperature_eV,
+            self.ion_mass_amu,
+            self.photo_current_A_m2,
+            self.photo_temperature_eV,
+        )
+
+    def debye_length_m(self) -> float:
+        """The Debye length of this plasma, m (`physics.plasma.debye_length`, kind ``debye``)."""
+        from coulomb_formation.physics.plasma import debye_length
+
+        return float(debye_length(self.model(), self.debye))
 
 
 class ReducedState(_Section):
@@ -169,15 +278,15 @@ class Limits(_Section):
     """Bounds that end a run as a fault (docs/errors.md), checked at every step by an event.
 
     Collision: a centre distance r_ij falls to the contact distance
-    d_ij = max(min_distance_m, R_i + R_j), R the sphere radii (``formation.radius_m`` where the
-    formation has it, else 0). Escape: a centre distance exceeds ``max_length_m``. Singularity: the
+    d_ij = max(min_distance_m, e_i + e_j), e_c = max_k (|d_k| + R_k) the extent of craft c's
+    spheres (its radius R_c for one sphere at the centre; `contact_distances_m`). Escape: a centre distance exceeds ``max_length_m``. Singularity: the
     reduced model's |theta| reaches ``max_abs_theta_deg`` (its equations hold tan(theta), paper
     Eq. 13-14, singular at 90 deg).
     """
 
     max_length_m: PositiveFinite = Field(1.0e4, description="escape bound on centre distances, m")
     min_distance_m: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
-        0.0, description="keep-out distance between craft centres, m (at least R_i + R_j)"
+        0.0, description="keep-out distance between craft centres, m (at least e_i + e_j)"
     )
     max_abs_theta_deg: Annotated[float, Field(gt=0, lt=90)] = Field(
         89.0, description="|theta| bound of the reduced model, deg"
@@ -262,6 +371,8 @@ class Scenario(_Section):
     orbit: Orbit = Orbit()
     physics: Physics = Physics()
     formation: Formation = Formation()
+    actuation: Actuation = Actuation()
+    plasma: Plasma | None = Field(None, description="the plasma; none: vacuum, no currents")
     initial: ReducedState = ReducedState()
     target: Target = Target()
     controller: Controller = Controller()
@@ -281,6 +392,65 @@ class Scenario(_Section):
     @property
     def n_craft(self) -> int:
         return len(self.craft) or 3
+
+    @property
+    def debye_from_plasma(self) -> bool:
+        """True where the Debye length is the plasma's (``[plasma]`` given, and no
+        ``physics.debye_length_m``)."""
+        return self.plasma is not None and "debye_length_m" not in self.physics.model_fields_set
+
+    @pydantic.model_validator(mode="after")
+    def _debye_length(self) -> Scenario:
+        """physics.debye_length_m, not given, follows from [plasma] (docs/physics.md#plasma)."""
+        if self.debye_from_plasma:
+            assert self.plasma is not None
+            object.__setattr__(self.physics, "debye_length_m", self.plasma.debye_length_m())
+        return self
+
+    @pydantic.model_validator(mode="after")
+    def _actuation(self) -> Scenario:
+        """Sphere layouts, [actuation] and [plasma] against the model (docs/actuation.md)."""
+        problems = []
+        cartesian = self.formation.model == "cartesian"
+        layered = self.formation.spheres is not None or any(c.spheres for c in self.craft)
+        if self.formation.spheres is not None and "radius_m" in self.formation.model_fields_set:
+            problems.append(
+                "formation.spheres: give formation.radius_m or formation.spheres, not both "
+                "(the spheres set the radii)"
+            )
+        for i, c in enumerate(self.craft):
+            if c.spheres is not None and c.radius_m is not None:
+                problems.append(
+                    f"craft[{i}].spheres: give craft[{i}].radius_m or craft[{i}].spheres, not "
+                    "both (the spheres set the radii)"
+                )
+        if layered and not cartesian:
+            key = "formation.spheres" if self.formation.spheres is not None else "craft.spheres"
+            problems.append(f"{key}: sphere layouts need formation.model = 'cartesian'")
+        layouts = craft_spheres(self)
+        for c, k, msg in layout_problems([spheres for _, spheres in layouts]):
+            where = layouts[c][0] if k is None else f"{layouts[c][0]}[{k}]"
+            problems.append(f"{where}: {msg}")
+        act = self.actuation
+        if act.kind == "potential":
+            if not cartesian:
+                problems.append(
+                    "actuation.kind: 'potential' needs formation.model = 'cartesian' (the "
+                    "reduced model has no craft positions for the capacitance)"
+                )
+            if self.plasma is None:
+                problems.append(
+                    "actuation.kind: 'potential' needs a [plasma] table (the currents the "
+                    "emitters hold the potentials against)"
+                )
+        if isinstance(act.max_current_A, list) and len(act.max_current_A) != self.n_craft:
+            problems.append(
+                f"actuation.max_current_A: {self.n_craft} craft need one value or "
+                f"{self.n_craft}, got {len(act.max_current_A)}"
+            )
+        if problems:  # formation.spheres is every craft's: its problems once
+            raise ValueError("; ".join(dict.fromkeys(problems)))
+        return self
 
     @pydantic.model_validator(mode="after")
     def _controller_settings(self) -> Scenario:
@@ -399,7 +569,7 @@ class Scenario(_Section):
                     problems.append(
                         f"{where}: craft {pair[0]} and {pair[1]} at {dist:g} m: the distance "
                         f"must exceed the contact distance {contact[pair]:g} m "
-                        "(limits.min_distance_m, or the sum of the sphere radii)"
+                        "(limits.min_distance_m, or the sum of the craft extents max |d_k| + R_k)"
                     )
                 elif dist >= bound:
                     problems.append(
@@ -446,6 +616,10 @@ class Scenario(_Section):
     def to_toml(self) -> str:
         """The complete scenario as TOML (defaults included), valid as a scenario file."""
         data = _drop_none(self.as_mapping())
+        if self.debye_from_plasma:
+            del data["physics"]["debye_length_m"]  # from the plasma, again when read back
+        if self.formation.spheres is not None and "radius_m" not in self.formation.model_fields_set:
+            del data["formation"]["radius_m"]
         if not data["dispersions"]:
             del data["dispersions"]
         if not data.get("craft"):
@@ -491,22 +665,40 @@ def craft_pair_distances(
     return out
 
 
+def craft_spheres(scenario: Scenario) -> list[tuple[str, list[tuple[list[float], float]]]]:
+    """Each craft's spheres as (offset_m, radius_m) pairs, with the key that gives them:
+    ``craft[i].spheres``, else ``formation.spheres``, else one sphere at the centre of radius
+    ``craft[i].radius_m`` or ``formation.radius_m`` (the key named is then that radius)."""
+    f = scenario.formation
+    out = []
+    tables = scenario.craft or [None] * scenario.n_craft
+    for i, c in enumerate(tables):
+        if c is not None and c.spheres is not None:
+            out.append((f"craft[{i}].spheres", [(s.offset_m, s.radius_m) for s in c.spheres]))
+        elif c is not None and c.radius_m is not None:
+            out.append((f"craft[{i}].radius_m", [([0.0, 0.0, 0.0], c.radius_m)]))
+        elif f.spheres is not None:
+            out.append(("formation.spheres", [(s.offset_m, s.radius_m) for s in f.spheres]))
+        else:
+            out.append(("formation.radius_m", [([0.0, 0.0, 0.0], f.radius_m)]))
+    return out
+
+
 def sphere_radii_m(scenario: Scenario) -> list[float]:
-    """The craft's sphere radii, m: ``[[craft]] radius_m``, else ``formation.radius_m``."""
-    default = scenario.formation.radius_m
-    if scenario.craft:
-        return [float(c.radius_m or default) for c in scenario.craft]
-    return [float(default)] * scenario.n_craft
+    """The craft's sphere radii, m: ``[[craft]] radius_m``, else ``formation.radius_m``; for a
+    craft of several spheres (``spheres``), its largest."""
+    return [max(r for _, r in spheres) for _, spheres in craft_spheres(scenario)]
 
 
 def contact_distances_m(scenario: Scenario) -> dict[tuple[int, int], float]:
     """Contact distance of each craft pair (i, j), 1-based, m: max(limits.min_distance_m,
-    R_i + R_j). Below it the two spheres overlap (or the keep-out distance is violated)."""
-    radii = sphere_radii_m(scenario)
+    e_i + e_j), e_c = max_k (|d_k| + R_k) the extent of craft c's spheres (R_c for one sphere at
+    the centre). Below it two spheres may overlap (or the keep-out distance is violated)."""
+    extents = craft_extents_m([spheres for _, spheres in craft_spheres(scenario)])
     floor = scenario.limits.min_distance_m
     return {
-        (i, j): max(floor, radii[i - 1] + radii[j - 1])
-        for i, j in itertools.combinations(range(1, len(radii) + 1), 2)
+        (i, j): max(floor, extents[i - 1] + extents[j - 1])
+        for i, j in itertools.combinations(range(1, len(extents) + 1), 2)
     }
 
 

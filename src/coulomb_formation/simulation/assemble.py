@@ -25,10 +25,13 @@ import numpy as np
 from coulomb_formation.control import ControlContext, get_controller
 from coulomb_formation.faults import FaultLimits, craft_pairs
 from coulomb_formation.models import cartesian, collinear
+from coulomb_formation.models.actuation import make_actuation
 from coulomb_formation.models.conversions import reduced_to_cartesian
 from coulomb_formation.models.disturbance import NoDisturbance, PaperDisturbance
-from coulomb_formation.physics.coulomb import sphere_charge
+from coulomb_formation.physics.electrostatics import SphereLayout, sphere_layout
+from coulomb_formation.physics.plasma import Environment
 from coulomb_formation.scenario import Scenario, Solver, contact_distances_m
+from coulomb_formation.scenario.schema import craft_spheres, sphere_radii_m
 from coulomb_formation.simulation.loops import CartesianLoop, CollinearLoop
 
 
@@ -40,7 +43,9 @@ class Assembly:
     model's initial state ((8,) reduced, or (N, 6) Cartesian); initial_reduced: the ``[initial]``
     reduced state (8,) (on the truth model, the line the three craft are placed on); ts: output
     times, s; collinear_params: the reduced model's parameters (also what the controller
-    believes); charge_limit_C: the largest |q| of each craft (inf: no limit); solver, sample_s:
+    believes); charge_limit_C: (N,) the largest |q| of each craft alone at
+    formation.max_potential_V (inf: no limit; with potential actuation the law is told the
+    formation's potential limit instead, `CartesianLoop.context_at`); solver, sample_s:
     the integrator settings and the controller's sampling period (0: continuous).
     """
 
@@ -50,7 +55,7 @@ class Assembly:
     initial_reduced: jax.Array
     ts: np.ndarray
     collinear_params: collinear.CollinearParams
-    charge_limit_C: float
+    charge_limit_C: np.ndarray
     solver: Solver
     sample_s: float
 
@@ -69,37 +74,56 @@ def assemble(scenario: Scenario, law=None) -> Assembly:
     registered controller's law."""
     entry = get_controller(scenario.controller.name)
     cartesian_model = scenario.formation.model == "cartesian"
-    charge_limit = _charge_limit(scenario)
+    n = scenario.n_craft
+    layout = scenario_layout(scenario)
     ctx = ControlContext(
         params=_collinear_params(scenario),
         target=jnp.asarray(scenario.target.as_list()),
         settings=_settings_arrays(scenario.controller_settings().model_dump()),
         disturbance=_disturbance(scenario),
-        charge_limit_C=jnp.full(scenario.n_craft, charge_limit),
+        charge_limit_C=jnp.full(n, jnp.inf),  # derived by the loop (`ControlledLoop.context_at`)
     )
     initial = jnp.asarray(scenario.initial.as_list())
-    loop_type: type[CollinearLoop] | type[CartesianLoop]
-    params: collinear.CollinearParams | cartesian.CartesianParams
-    if cartesian_model:
-        loop_type, params, x0 = CartesianLoop, _cartesian_params(scenario), initial
-        if scenario.craft:
-            x0 = jnp.asarray([c.position_m + c.velocity_mps for c in scenario.craft], dtype=float)
-        else:  # three craft on the line of [initial], centre of mass at 0
-            x0 = reduced_to_cartesian(initial)
-        if scenario.n_craft == 3:  # the law sees craft 2's offset from the line
-            ctx = eqx.tree_at(
-                lambda c: c.middle_offset, ctx, jnp.zeros(6), is_leaf=lambda v: v is None
-            )
-    else:
-        loop_type, params, x0 = CollinearLoop, ctx.params, initial
-    loop = loop_type(
-        params=params,
+    common: dict[str, Any] = dict(
         context=ctx,
         disturbance=ctx.disturbance,
         law=law or entry.law,
         law_output=entry.output if law is None else "products",
         limits=fault_limits(scenario),
+        environment=environment(scenario),
+        max_potential_V=jnp.full(n, scenario.formation.max_potential_V),
+        layout=layout,
     )
+    loop: CollinearLoop | CartesianLoop
+    if cartesian_model:
+        params = _cartesian_params(scenario)
+        if scenario.craft:
+            x0 = jnp.asarray([c.position_m + c.velocity_mps for c in scenario.craft], dtype=float)
+        else:  # three craft on the line of [initial], centre of mass at 0
+            x0 = reduced_to_cartesian(initial)
+        if n == 3:  # the law sees craft 2's offset from the line
+            ctx = eqx.tree_at(
+                lambda c: c.middle_offset, ctx, jnp.zeros(6), is_leaf=lambda v: v is None
+            )
+            common["context"] = ctx
+        act = scenario.actuation
+        realistic = (
+            act.kind == "potential" or scenario.plasma is not None or not _centred_spheres(layout)
+        )
+        actuation = (
+            make_actuation(
+                act.kind,
+                jnp.asarray(act.max_current(n)),
+                jnp.full(n, scenario.formation.max_potential_V),
+                act.loop_time_constant_s,
+            )
+            if realistic
+            else None
+        )
+        point = act.kind == "charge" and _centred_spheres(layout)
+        loop = CartesianLoop(params=params, actuation=actuation, point_charges=point, **common)
+    else:
+        loop, x0 = CollinearLoop(params=ctx.params, **common), initial
     return Assembly(
         scenario=scenario,
         loop=loop,
@@ -107,9 +131,33 @@ def assemble(scenario: Scenario, law=None) -> Assembly:
         initial_reduced=initial,
         ts=output_times(scenario.duration_h * 3600.0, scenario.output_dt_s),
         collinear_params=ctx.params,
-        charge_limit_C=charge_limit,
+        charge_limit_C=np.asarray(loop.charge_limits()),
         solver=scenario.solver,
         sample_s=scenario.controller.sample_s,
+    )
+
+
+def scenario_layout(scenario: Scenario) -> SphereLayout:
+    """The spheres of every craft (`schema.craft_spheres`; one at each centre by default)."""
+    return sphere_layout([spheres for _, spheres in craft_spheres(scenario)])
+
+
+def _centred_spheres(layout: SphereLayout) -> bool:
+    """One sphere per craft, at its centre: the point-charge truth model."""
+    return layout.n_spheres == layout.n_craft and not np.any(np.asarray(layout.offsets_m))
+
+
+def environment(scenario: Scenario) -> Environment | None:
+    """The ``[plasma]`` table as the loops use it (None without one); its Debye length is the
+    model's unless ``physics.debye_length_m`` is given (`Scenario.debye_from_plasma`)."""
+    spec = scenario.plasma
+    if spec is None:
+        return None
+    return Environment(
+        plasma=spec.model(),
+        sun_angle_rad=jnp.asarray(spec.sun_angle_rad),
+        sunlight=spec.sunlight,
+        debye=spec.debye if scenario.debye_from_plasma else None,
     )
 
 
@@ -145,11 +193,12 @@ def _collinear_params(scenario: Scenario) -> collinear.CollinearParams:
 
 
 def _cartesian_params(scenario: Scenario) -> cartesian.CartesianParams:
-    """Truth-model parameters: per-craft masses and radii from [[craft]] or [formation]."""
+    """Truth-model parameters: per-craft masses and radii from [[craft]] or [formation] (the
+    radius of a craft of several spheres: its largest, `schema.sphere_radii_m`)."""
     f = scenario.formation
     n = scenario.n_craft
     masses = [c.mass_kg or f.mass_kg for c in scenario.craft] or [f.mass_kg] * n
-    radii = [c.radius_m or f.radius_m for c in scenario.craft] or [f.radius_m] * n
+    radii = sphere_radii_m(scenario)
     return cartesian.make_params(
         jnp.asarray(masses),
         jnp.asarray(radii),
@@ -170,14 +219,6 @@ def _disturbance(scenario: Scenario):
             w2=jnp.asarray(spec.w2),
         )
     return NoDisturbance()
-
-
-def _charge_limit(scenario: Scenario) -> float:
-    """Largest |q| (C) of each craft: its sphere at formation.max_potential_V (inf: no limit),
-    with the scenario's Debye length and Coulomb constant (4 pi eps0 = 1/k_c)."""
-    f, ph = scenario.formation, scenario.physics
-    q = sphere_charge(f.max_potential_V, f.radius_m, ph.debye_length_m, ph.coulomb_constant)
-    return float(q)
 
 
 def _settings_arrays(settings: dict[str, Any]) -> dict[str, Any]:

@@ -72,7 +72,69 @@ def to_dataset(scenario: Scenario, ts, ys, outputs: Outputs) -> xr.Dataset:
     charges = np.asarray(outputs.charges)
     ds["charge"] = ((*lead, "craft"), charges, {"units": "C", "long_name": "craft charge"})
     ds.attrs["gravity"] = scenario.formation.gravity
+    if outputs.actuation is not None:
+        _actuation_variables(ds, scenario, lead, outputs.actuation)
     return ds
+
+
+#: result.nc variables of the truth model's actuation (`CartesianLoop.actuation_outputs`):
+#: name -> (trailing dims, units, long name).
+ACTUATION_VARIABLES = {
+    "charge": (("craft",), "C", "craft charge (achieved)"),
+    "law_charge": (("craft",), "C", "craft charge the control law asked for"),
+    "potential": (("craft",), "V", "craft potential relative to the plasma"),
+    "commanded_potential": (
+        ("craft",),
+        "V",
+        "potential command C^-1 Q_law, clipped to formation.max_potential_V",
+    ),
+    "emitter_current": (("craft",), "A", "emitter current, + = positive charge gained"),
+    "environment_current": (
+        ("craft",),
+        "A",
+        "plasma current (electrons, ions, photoelectrons), + = positive charge gained",
+    ),
+    "power": (("craft",), "W", "emitter power |V I_emit|"),
+    "saturated": (("craft",), None, "emitter at its current limit"),
+    "sunlit": (("craft",), "1", "1 sunlit, 0 in the Earth's shadow"),
+    "sphere_charge": (("sphere",), "C", "charge of each sphere"),
+    "torque": (
+        ("craft", "axis"),
+        "N m",
+        "electrostatic torque about the craft's centre of mass, Hill axes (attitude not modelled)",
+    ),
+    "quasi_static_lag": (
+        ("craft",),
+        "V",
+        "quasi-static model's lag estimate tau_eff |(C dV/dt)_c| / C_cc",
+    ),
+    "emitter_headroom": (
+        ("craft",),
+        "A",
+        "I_max - |I_env| - |(C dV/dt)_c| (< 0: the emitter cannot follow the potentials)",
+    ),
+}
+
+
+def _actuation_variables(ds: xr.Dataset, scenario: Scenario, lead, values: dict) -> None:
+    """The actuation outputs as variables (docs/actuation.md), with the sphere coordinates."""
+    from coulomb_formation.scenario.schema import craft_spheres
+
+    for name, (dims, unit, long_name) in ACTUATION_VARIABLES.items():
+        if name not in values:
+            continue
+        attrs = {"long_name": long_name} | ({"units": unit} if unit else {})
+        if name == "emitter_current":
+            attrs["max_current_A"] = scenario.actuation.max_current(scenario.n_craft)
+        if name == "commanded_potential":
+            attrs["max_potential_V"] = scenario.formation.max_potential_V
+        ds[name] = ((*lead, *dims), np.asarray(values[name]), attrs)
+    if "sphere_charge" in values:
+        layouts = craft_spheres(scenario)
+        owner = [c + 1 for c, (_, spheres) in enumerate(layouts) for _ in spheres]
+        ds.coords["sphere"] = np.arange(1, len(owner) + 1)
+        ds["sphere_craft"] = ("sphere", np.asarray(owner), {"long_name": "craft of each sphere"})
+    ds.attrs["actuation"] = scenario.actuation.kind
 
 
 def _reduced_dataset(scenario: Scenario, ts, outputs: Outputs) -> xr.Dataset:

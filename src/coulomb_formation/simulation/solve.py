@@ -292,4 +292,4 @@ def host_outputs(loop: CollinearLoop | CartesianLoop, ts: np.ndarray, ys: np.nda
         out = loop.outputs(ts_, ys_)
     except (ControllerError, jax.errors.JaxRuntimeError):
         out = loop.nan_outputs(ts_, ys_)
-    return Outputs(*(None if v is None else np.asarray(v) for v in out))
+    return Outputs(*jax.tree.map(np.asarray, tuple(out)))

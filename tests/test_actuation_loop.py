@@ -1,0 +1,313 @@
+"""Realistic actuation inside the truth model's loop (docs/actuation.md), against independent
+numpy references (tests/msm_reference.py: the multi-sphere solve, the OML currents, brentq):
+
+- craft without emitters float where the plasma currents balance, in sunlight and in eclipse,
+  in an open-loop run;
+- a short closed-loop ``keeping-storm-booms`` run through ``coulomb run``: potentials, commands,
+  charges, sphere charges, forces, torques, currents and power at every sample, summary.json's
+  power and energy, the figures;
+- the quasi-static emitter model against the full stiff charge dynamics in the closed loop
+  (scipy Radau, the law in the loop);
+- a campaign that disperses the plasma's electron temperature.
+"""
+
+import json
+import math
+import tomllib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import xarray as xr
+from msm_reference import msm, oml_current, root
+from scipy.integrate import solve_ivp
+
+from coulomb_formation.campaign import open_campaign, run_campaign
+from coulomb_formation.cli import app
+from coulomb_formation.constants import EARTH_RADIUS_M
+from coulomb_formation.models import cartesian
+from coulomb_formation.models.conversions import length_accelerations_to_craft
+from coulomb_formation.scenario import load_scenario, read_scenario_data, validate_scenario
+from coulomb_formation.simulation import assemble, simulate
+
+PROTONS = dict(n_e=1e6, t_e=5e3, n_i=1e6, t_i=1e4, m_i_amu=1.007276467)
+W = 7.2921159e-5
+
+
+def _spheres(sc):
+    if sc.formation.spheres:
+        return [[(s.offset_m, s.radius_m) for s in sc.formation.spheres]] * sc.n_craft
+    return [[((0.0, 0.0, 0.0), sc.formation.radius_m)]] * sc.n_craft
+
+
+def load_scenario_from(ds):
+    """The scenario a result was made with (its complete TOML in the attributes)."""
+    return validate_scenario(tomllib.loads(ds.attrs["scenario_toml"]))
+
+
+def _env_current(v, spheres, sunlit):
+    """Net plasma current into a craft at potential v (its spheres all at v), A."""
+    return sum(oml_current(v, r, **PROTONS, sunlit=sunlit) for _, r in spheres)
+
+
+# --- floating craft -------------------------------------------------------------------------------
+
+
+def test_craft_without_emitters_float_where_the_currents_balance():
+    """Two 1 m craft 200 m apart, no emitters, storm plasma (protons), equinox eclipses, 24 h:
+    at every sample each floats at the root of its net current (brentq), -12.911 kV in the
+    Earth's shadow and +2.006 V in sunlight, whatever its law commands; the shadow is the
+    cylinder of physics.md#plasma evaluated here from the positions."""
+    data = {
+        "name": "float",
+        "duration_h": 24.0,
+        "output_dt_s": 1200.0,
+        "formation": {"model": "cartesian", "radius_m": 1.0, "max_potential_V": 3e4},
+        "craft": [{"position_m": [0.0, 100.0, 0.0]}, {"position_m": [0.0, -100.0, 0.0]}],
+        "controller": {"name": "constant-charge", "charges_C": [2e-6, -2e-6]},
+        "actuation": {"kind": "potential", "max_current_A": 0.0},
+        "plasma": {
+            "electron_density_m3": 1e6,
+            "electron_temperature_eV": 5e3,
+            "ion_density_m3": 1e6,
+            "ion_temperature_eV": 1e4,
+            "ion_mass_amu": 1.007276467,
+            "sunlight": "equinox",
+        },
+    }
+    ds = simulate(validate_scenario(data))
+    t = ds.time.values
+    pos = ds.position.transpose("time", "craft", "axis").values
+    r_c = (3.986004418e14 / W**2) ** (1 / 3)
+    s = np.stack([np.cos(-W * t), np.sin(-W * t), np.zeros_like(t)], -1)[:, None, :]
+    p = pos.copy()
+    p[..., 0] += r_c
+    along = np.sum(p * s, -1)
+    shadow = (along < 0) & (np.linalg.norm(p - along[..., None] * s, axis=-1) < EARTH_RADIUS_M)
+    assert 2 <= shadow[:, 0].sum() <= 4  # 69.4 min around 11.97 h, sampled every 20 min
+    np.testing.assert_array_equal(ds.sunlit.values, (~shadow).astype(float))
+    v_sun = root(lambda v: _env_current(v, [(0, 1.0)], 1.0))
+    v_dark = root(lambda v: _env_current(v, [(0, 1.0)], 0.0))
+    assert v_dark == pytest.approx(-12.911e3, rel=1e-4) and v_sun == pytest.approx(2.006, rel=1e-3)
+    expected = np.where(shadow, v_dark, v_sun)
+    np.testing.assert_allclose(ds.potential.values, expected, rtol=1e-9)
+    assert np.all(ds.emitter_current.values == 0) and np.all(ds.power.values == 0)
+    assert ds.saturated.values.all()
+    # the floating charges are C V with the pair's mutual capacitance (msm_reference)
+    for k in (0, int(np.argmax(shadow[:, 0]))):
+        _, _, _, cap = msm(pos[k], [[((0, 0, 0), 1.0)]] * 2, ds.potential.values[k], lam=load_scenario_from(ds).physics.debye_length_m)
+        np.testing.assert_allclose(ds.charge.values[k], cap @ ds.potential.values[k], rtol=1e-9)
+    # the commands were what the law asked for, through the same capacitance (not held)
+    np.testing.assert_allclose(
+        ds.law_charge.values, np.broadcast_to([2e-6, -2e-6], ds.law_charge.shape), rtol=1e-15
+    )
+
+
+# --- a closed-loop run through the CLI ------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def booms_run(tmp_path_factory, runner):
+    """``coulomb run keeping-storm-booms`` for 3 minutes (30 s outputs)."""
+    out = tmp_path_factory.mktemp("booms")
+    args = ["run", "keeping-storm-booms", "--out", str(out)]
+    args += ["--set", "duration_h=0.05", "--set", "output_dt_s=30"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    ds = xr.load_dataset(out / "result.nc", engine="h5netcdf")
+    return out, ds, json.loads((out / "summary.json").read_text())
+
+
+def test_closed_loop_samples_match_the_numpy_multi_sphere_solve(booms_run):
+    """At every sample: V_cmd = clip(C^-1 Q_law, +-40 kV) with C the formation's capacitance
+    (numpy MSM at the sample's positions), the emitters hold it (V = V_cmd), the sphere charges,
+    forces and torques are the MSM's at V, the craft charges C V, the emitter current the
+    negative of the OML currents of the craft's spheres, the power |V I_emit|."""
+    _, ds, _ = booms_run
+    sc = load_scenario_from(ds)
+    spheres, lam, kc = _spheres(sc), sc.physics.debye_length_m, sc.physics.coulomb_constant
+    pos = ds.position.transpose("time", "craft", "axis").values
+    assert ds.sphere_charge.dims == ("time", "sphere") and ds.sizes["sphere"] == 9
+    np.testing.assert_array_equal(ds.sphere_craft.values, [1, 1, 1, 2, 2, 2, 3, 3, 3])
+    for k in range(ds.sizes["time"]):
+        v = ds.potential.values[k]
+        q, forces, torques, cap = msm(pos[k], spheres, v, kc=kc, lam=lam)
+        v_cmd = np.clip(np.linalg.solve(cap, ds.law_charge.values[k]), -4e4, 4e4)
+        np.testing.assert_allclose(ds.commanded_potential.values[k], v_cmd, rtol=1e-10)
+        np.testing.assert_allclose(v, v_cmd, rtol=1e-12)
+        np.testing.assert_allclose(ds.sphere_charge.values[k], np.concatenate(q), rtol=1e-10)
+        np.testing.assert_allclose(ds.charge.values[k], cap @ v, rtol=1e-10)
+        np.testing.assert_allclose(
+            ds.torque.transpose("time", "craft", "axis").values[k], torques, rtol=1e-8,
+            atol=1e-9 * np.abs(torques).max(),
+        )  # fmt: skip
+        i_emit = [-_env_current(v[c], spheres[c], ds.sunlit.values[k, c]) for c in range(3)]
+        np.testing.assert_allclose(ds.emitter_current.values[k], i_emit, rtol=1e-8)
+        np.testing.assert_allclose(ds.power.values[k], np.abs(v * np.asarray(i_emit)), rtol=1e-8)
+    assert np.abs(ds.potential.values).max() <= 4e4 * (1 + 1e-12)
+    assert np.abs(ds.potential.values).max() > 3.9e4  # the start's errors ask for the limit
+    assert not ds.saturated.values.any()
+    assert np.abs(ds.emitter_current.values).max() < 5e-3
+    assert (ds.quasi_static_lag.values < 5.0).all() and (ds.emitter_headroom.values > 0).all()
+
+
+def test_pair_forces_of_multi_sphere_craft_sum_to_the_craft_forces(booms_run):
+    """F12, F13, F23 of a multi-sphere run are the craft pairs' forces along the lines between
+    their centres; their resultant on each craft is the MSM force along those lines (the booms
+    add a small part off the lines, which the pair forces leave out)."""
+    _, ds, _ = booms_run
+    sc = load_scenario_from(ds)
+    spheres, lam, kc = _spheres(sc), sc.physics.debye_length_m, sc.physics.coulomb_constant
+    pos = ds.position.transpose("time", "craft", "axis").values
+    for k in (0, ds.sizes["time"] - 1):
+        v = ds.potential.values[k]
+        f = {}
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            # the force on craft i from craft j alone: the MSM of all three minus that without j
+            # is not additive (the charges rearrange), so use the spheres' charges of all three
+            q, _, _, _ = msm(pos[k], spheres, v, kc=kc, lam=lam)
+            total = np.zeros(3)
+            for (di, ri), qi in zip(spheres[i], q[i], strict=True):
+                for (dj, rj), qj in zip(spheres[j], q[j], strict=True):
+                    d = pos[k, i] + np.asarray(di) - pos[k, j] - np.asarray(dj)
+                    r = np.linalg.norm(d)
+                    total += kc * qi * qj * (1 + r / lam) * np.exp(-r / lam) / r**2 * d / r
+            unit = (pos[k, i] - pos[k, j]) / np.linalg.norm(pos[k, i] - pos[k, j])
+            f[(i, j)] = total @ unit
+        np.testing.assert_allclose(
+            [ds.F12.values[k], ds.F13.values[k], ds.F23.values[k]],
+            [f[(0, 1)], f[(0, 2)], f[(1, 2)]],
+            rtol=1e-10,
+        )
+
+
+def test_summary_and_figures_report_the_power(booms_run):
+    folder, ds, info = booms_run
+    act = info["actuation"]
+    t, p = ds.time.values, ds.power.transpose("time", "craft").values
+    mean = [np.trapezoid(p[:, c], t) / (t[-1] - t[0]) for c in range(3)]
+    np.testing.assert_allclose(act["mean_power_W"], mean, rtol=1e-12)
+    np.testing.assert_allclose(act["energy_per_day_J"], np.asarray(mean) * 86400.0, rtol=1e-12)
+    np.testing.assert_allclose(act["peak_power_W"], p.max(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(
+        act["peak_abs_potential_V"], np.abs(ds.potential.values).max(axis=0), rtol=1e-12
+    )
+    assert act["max_current_A"] == [5e-3] * 3 and act["kind"] == "potential"
+    assert act["saturated_fraction"] == [0.0] * 3
+    assert ds.power.attrs["units"] == "W" and ds.emitter_current.attrs["units"] == "A"
+    assert ds.potential.attrs["units"] == "V" and ds.torque.attrs["units"] == "N m"
+    for name in ("fig7_potentials.png", "fig8_power.png"):
+        assert (folder / "figures" / name).stat().st_size > 10_000
+
+
+def test_run_page_shows_the_actuation(booms_run):
+    """The interactive page plots the run's own potentials and its power and currents."""
+    from coulomb_formation.reporting.html import run_page
+
+    _, ds, info = booms_run
+    text = run_page(ds, summary=info)
+    assert "the potentials the run recorded" in text
+    for name in ("power (W)", "emitter_current (mA)", "quasi_static_lag (V)"):
+        assert name in text, name
+
+
+# --- the quasi-static model against the stiff charge dynamics, in the closed loop ----------------
+
+
+def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics():
+    """keeping-storm-booms from its start (errors of 1 m and 0.1 rad: the potentials move fast)
+    for 20 s, twice: the library's quasi-static loop, and the full charge dynamics
+    dQ/dt = I_emit + I_env(V), V = C^-1 Q, with the emitters' local loop
+    I_emit = clip(C_cc (V_cmd - V)/tau - I_env, +-I_max), tau = 1 ms, the plasma currents and
+    the multi-sphere forces all in numpy (msm_reference), integrated with Radau; the law is the
+    same. The potentials agree within the quasi-static model's own lag estimate and the
+    trajectories to far below a micrometre."""
+    sc = load_scenario("keeping-storm-booms", ["duration_h=0.01", "output_dt_s=2"])
+    a = assemble(sc)
+    loop = a.loop
+    spheres, lam, kc = _spheres(sc), sc.physics.debye_length_m, sc.physics.coulomb_constant
+    tau, i_max, v_max = 1e-3, 5e-3, 4e4
+    p = loop.plant_params()
+    law = jax.jit(loop.charges)
+    qs_field = jax.jit(loop)
+
+    def mechanics(t, y, forces):
+        acc = cartesian.accelerations_from_forces(jnp.asarray(y), jnp.asarray(forces), p)
+        acc = acc + length_accelerations_to_craft(jnp.asarray(y), loop.disturbance(t))
+        return np.concatenate([y[:, 3:], np.asarray(acc)], axis=1)
+
+    def stiff(t, state):
+        y, q_craft = state[:18].reshape(3, 6), state[18:]
+        _, _, _, cap = msm(y[:, :3], spheres, np.zeros(3), kc=kc, lam=lam)
+        v = np.linalg.solve(cap, q_craft)
+        v_cmd = np.clip(np.linalg.solve(cap, np.asarray(law(t, jnp.asarray(y)))), -v_max, v_max)
+        i_env = np.array([_env_current(v[c], spheres[c], 1.0) for c in range(3)])
+        i_emit = np.clip(np.diag(cap) * (v_cmd - v) / tau - i_env, -i_max, i_max)
+        _, forces, _, _ = msm(y[:, :3], spheres, v, kc=kc, lam=lam)
+        return np.concatenate([mechanics(t, y, forces).ravel(), i_emit + i_env])
+
+    ts = np.linspace(0.0, 20.0, 41)
+    y0 = np.asarray(a.x0)
+    out0 = loop.outputs(jnp.asarray(ts[:1]), jnp.asarray(y0[None]))
+    state0 = np.concatenate([y0.ravel(), np.asarray(out0.charges[0])])
+    scale = np.concatenate([np.full(18, 1e-12), np.full(3, 1e-18)])
+    ref = solve_ivp(stiff, (0, 20), state0, method="Radau", t_eval=ts, rtol=1e-10, atol=scale)
+    assert ref.success
+    qs = solve_ivp(
+        lambda t, y: np.asarray(qs_field(t, jnp.asarray(y.reshape(3, 6)))).ravel(),
+        (0, 20), y0.ravel(), method="DOP853", t_eval=ts, rtol=1e-12, atol=1e-14,
+    )  # fmt: skip
+    ys_ref = ref.y[:18].T.reshape(-1, 3, 6)
+    ys_qs = qs.y.T.reshape(-1, 3, 6)
+    assert np.abs(ys_ref[:, :, :3] - ys_qs[:, :, :3]).max() < 1e-7
+    outs = loop.outputs(jnp.asarray(ts), jnp.asarray(ys_qs))
+    v_qs = np.asarray(outs.actuation["potential"])
+    lag = np.asarray(outs.actuation["quasi_static_lag"])
+    v_ref = np.stack(
+        [np.linalg.solve(msm(y[:, :3], spheres, np.zeros(3), kc=kc, lam=lam)[3], q) for y, q in
+         zip(ys_ref, ref.y[18:].T, strict=True)]
+    )  # fmt: skip
+    err = np.abs(v_ref - v_qs)[1:]  # t = 0 starts on the quasi-static state
+    assert lag.max() > 0.05  # the potentials do move: there is a lag to find
+    # the real lag follows the estimate (it decays over tau after a change of rate)
+    assert np.all(err <= 1.2 * lag[1:] + 1e-3 + 1e-9 * np.abs(v_qs[1:]))
+    assert err.max() >= 0.5 * lag[1:].max()
+    assert np.abs(v_qs).max() > 2e4
+
+
+# --- a campaign dispersing the plasma ------------------------------------------------------------
+
+
+def test_campaign_disperses_the_electron_temperature(tmp_path):
+    """A tiny campaign of the open-loop storm formation (constant charges, 0.3 mA emitters that
+    saturate on the positive craft) with T_e ~ U(3, 7) keV: each run's Debye length, currents
+    and potentials are those of its own T_e (the same scenario assembled with that value)."""
+    data = read_scenario_data("keeping-storm")
+    data.update(duration_h=0.5, output_dt_s=300.0, disturbance={"kind": "none"})
+    data["controller"] = {"name": "constant-charge", "charges_C": [3e-6, -3e-6, 2e-6]}
+    data["actuation"]["max_current_A"] = 3e-4
+    key = "plasma.electron_temperature_eV"
+    data["dispersions"] = {key: {"dist": "uniform", "low": 3e3, "high": 7e3}}
+    sc = validate_scenario(data)
+    store = run_campaign(sc, 3, tmp_path / "t.zarr", seed=1, batch_size=3)
+    ds = open_campaign(store).load()
+    assert set(ds.status.values) == {"ok"}
+    t_e = ds[key].values
+    assert len(set(t_e)) == 3 and t_e.min() >= 3e3 and t_e.max() < 7e3
+    for name in ("potential", "emitter_current", "power", "saturated", "quasi_static_lag"):
+        assert ds[name].dims == ("run", "time", "craft"), name
+    from coulomb_formation.campaign.plan import with_value
+
+    for r in range(3):
+        one = assemble(with_value(sc, key, float(t_e[r])))
+        assert one.scenario.physics.debye_length_m == pytest.approx(
+            math.sqrt(8.8541878128e-12 * t_e[r] / 1e6 / 1.602176634e-19), rel=1e-12
+        )
+        first = one.loop.outputs(jnp.asarray(one.ts[:1]), one.x0[None])
+        for name in ("potential", "emitter_current", "saturated"):
+            np.testing.assert_allclose(
+                ds[name].values[r, 0], np.asarray(first.actuation[name][0]), rtol=1e-12
+            )
+    assert ds.saturated.values[:, 0, 0].all()  # +13 kV on a 2 m sphere needs more than 0.3 mA
+    assert np.ptp(ds.potential.values[:, 0, 0]) > 100.0  # the saturated potential follows T_e
