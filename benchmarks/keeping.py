@@ -1,11 +1,14 @@
-"""The `keeping` scenario against its targets, on the chosen model variants.
+"""The keeping scenarios against their targets, on the chosen model variants.
 
-    python benchmarks/keeping.py [--set KEY=VALUE ...]
+    python benchmarks/keeping.py [--set KEY=VALUE ...] [--only SUBSTRING]
 
 Prints, for each variant, the last-6-h maxima of |theta|, |psi|, |l12 - 40|, |l23 - 30|, the peak
-sphere potential (2 m spheres), whether every sample is realizable and within the 40 kV limit,
-the time after which |theta| < 0.02, |psi| < 0.01 and both length errors < 0.5 m hold to the end,
-and the wall time (compilation included).
+craft potential (the run's own ``potential`` with realistic actuation, else that of isolated 2 m
+spheres carrying the charges), whether every sample is realizable and within the 40 kV limit, the
+time after which |theta| < 0.02, |psi| < 0.01 and both length errors < 0.5 m hold to the end, and
+the wall time (compilation included); for the runs with emitters (`keeping-storm`,
+`keeping-storm-booms`, docs/actuation.md) also the peak emitter current against its limit and
+each craft's mean power. ``--only`` runs the variants whose name contains the text.
 """
 
 import sys
@@ -14,13 +17,17 @@ import time
 import numpy as np
 
 from coulomb_formation.physics.coulomb import sphere_potential
+from coulomb_formation.results import actuation_summary
 from coulomb_formation.scenario import load_scenario
 from coulomb_formation.simulation import simulate
 
+#: variant -> (scenario, overrides)
 VARIANTS = {
-    "reduced": [],
-    "reduced, lambda = 200 m": ["physics.debye_length_m=200"],
-    "truth (cartesian)": ["formation.model=cartesian"],
+    "reduced": ("keeping", []),
+    "reduced, lambda = 200 m": ("keeping", ["physics.debye_length_m=200"]),
+    "truth (cartesian)": ("keeping", ["formation.model=cartesian"]),
+    "truth, storm, potential actuation": ("keeping-storm", []),
+    "truth, storm, body + 2 booms": ("keeping-storm-booms", []),
 }
 
 
@@ -39,37 +46,55 @@ def settle_time_h(ds):
     )
 
 
-def main(extra):
-    print(
-        f"{'variant':26s} {'|th|':>8s} {'|psi|':>8s} {'|dl12|':>8s} {'|dl23|':>8s} "
-        f"{'peak kV':>8s} {'ok':>4s} {'settled h':>9s} {'wall s':>7s}"
+def peak_potential_V(sc, ds) -> float:
+    if "potential" in ds:
+        return float(np.abs(ds.potential).max())
+    q = np.stack([ds.q1, ds.q2, ds.q3])
+    ph = sc.physics
+    peak_q = np.nanmax(np.abs(q))
+    return float(
+        sphere_potential(peak_q, sc.formation.radius_m, ph.debye_length_m, ph.coulomb_constant)
     )
-    for name, overrides in VARIANTS.items():
+
+
+def main(extra, only=""):
+    print(
+        f"{'variant':34s} {'|th|':>8s} {'|psi|':>8s} {'|dl12|':>8s} {'|dl23|':>8s} "
+        f"{'peak kV':>8s} {'ok':>4s} {'settled h':>9s} {'wall s':>7s} "
+        f"{'peak mA / limit':>15s}  mean W per craft"
+    )
+    for name, (scenario, overrides) in VARIANTS.items():
+        if only not in name:
+            continue
         t0 = time.perf_counter()
         try:
-            sc = load_scenario("keeping", overrides + extra)
+            sc = load_scenario(scenario, overrides + extra)
             ds = simulate(sc)
         except Exception as exc:  # report and go on: a variant may not be available
-            print(f"{name:26s} failed: {exc}")
+            print(f"{name:34s} failed: {exc}")
             continue
         wall = time.perf_counter() - t0
         last = ds.where(ds.time >= float(ds.time[-1]) - 6 * 3600, drop=True)
-        q = np.stack([ds.q1, ds.q2, ds.q3])
-        ph = sc.physics
-        peak_q = np.nanmax(np.abs(q))
-        peak_v = float(
-            sphere_potential(peak_q, sc.formation.radius_m, ph.debye_length_m, ph.coulomb_constant)
-        )
+        peak_v = peak_potential_V(sc, ds)
         ok = bool(ds.realizable.all()) and peak_v <= sc.formation.max_potential_V * (1 + 1e-9)
+        power = ""
+        if "power" in ds:
+            act = actuation_summary(ds)
+            limit = min(act["max_current_A"])
+            ok = ok and max(act["peak_abs_emitter_current_A"]) <= limit
+            current = f"{max(act['peak_abs_emitter_current_A']) * 1e3:.3f} / {limit * 1e3:g}"
+            power = f"{current:>15s}  " + ", ".join(f"{p:.1f}" for p in act["mean_power_W"])
         print(
-            f"{name:26s} {float(abs(last.theta).max()):8.1e} {float(abs(last.psi).max()):8.1e} "
+            f"{name:34s} {float(abs(last.theta).max()):8.1e} {float(abs(last.psi).max()):8.1e} "
             f"{float(abs(last.l12 - 40).max()):8.2f} {float(abs(last.l23 - 30).max()):8.2f} "
             f"{peak_v / 1e3:8.2f} {'yes' if ok else 'NO':>4s} {settle_time_h(ds):9.1f} "
-            f"{wall:7.1f}"
+            f"{wall:7.1f} {power}",
+            flush=True,
         )
 
 
 if __name__ == "__main__":
     args = sys.argv[1:]
     extra = [args[i + 1] for i, a in enumerate(args) if a == "--set"]
-    main(extra)
+    only = next((args[i + 1] for i, a in enumerate(args) if a == "--only"), "")
+    main(extra, only)

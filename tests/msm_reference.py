@@ -79,3 +79,29 @@ def oml_current(v, radius, n_e, t_e, n_i, t_i, m_i_amu=1.0, j_ph=2e-5, t_ph=2.0,
 def root(f, lo=-1e6, hi=1e6):
     """brentq root of f on [lo, hi] at full precision."""
     return brentq(f, lo, hi, xtol=1e-12, rtol=4 * np.finfo(float).eps, maxiter=500)
+
+
+def msm_arrays(craft_positions, craft_spheres, kc=KC, lam=np.inf):
+    """The same solve as `msm`, vectorised with numpy broadcasting (for references that call it
+    thousands of times): returns a function of the craft potentials V (N,) giving (sphere
+    charges (M,), craft forces (N, 3)), and the capacitance matrix (N, N)."""
+    owner = np.array([c for c, spheres in enumerate(craft_spheres) for _ in spheres])
+    offsets = np.array([d for spheres in craft_spheres for d, _ in spheres], dtype=float)
+    radii = np.array([r for spheres in craft_spheres for _, r in spheres], dtype=float)
+    centres = np.asarray(craft_positions, dtype=float)[owner] + offsets
+    diff = centres[:, None, :] - centres[None, :, :]
+    dist = np.linalg.norm(diff, axis=-1)
+    np.fill_diagonal(dist, 1.0)
+    s = kc * np.exp(-dist / lam) / dist
+    np.fill_diagonal(s, kc / (radii * (1 + radii / lam)))
+    p = (owner[:, None] == np.arange(len(craft_spheres))[None, :]).astype(float)
+    sinv_p = np.linalg.solve(s, p)
+    other = owner[:, None] != owner[None, :]
+
+    def solve(potentials):
+        q = sinv_p @ np.asarray(potentials, dtype=float)
+        mag = kc * np.outer(q, q) * (1 + dist / lam) * np.exp(-dist / lam) / dist**3
+        f_k = np.sum(np.where(other, mag, 0.0)[..., None] * diff, axis=1)
+        return q, p.T @ f_k
+
+    return solve, p.T @ sinv_p

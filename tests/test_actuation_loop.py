@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import xarray as xr
-from msm_reference import msm, oml_current, root
+from msm_reference import msm, msm_arrays, oml_current, root
 from scipy.integrate import solve_ivp
 
 from coulomb_formation.campaign import open_campaign, run_campaign
@@ -58,7 +58,7 @@ def test_craft_without_emitters_float_where_the_currents_balance():
     """Two 1 m craft 200 m apart, no emitters, storm plasma (protons), equinox eclipses, 24 h:
     at every sample each floats at the root of its net current (brentq), -12.911 kV in the
     Earth's shadow and +2.006 V in sunlight, whatever its law commands; the shadow is the
-    cylinder of physics.md#plasma evaluated here from the positions."""
+    cylinder of docs/physics.md#plasma evaluated here from the positions."""
     data = {
         "name": "float",
         "duration_h": 24.0,
@@ -96,7 +96,12 @@ def test_craft_without_emitters_float_where_the_currents_balance():
     assert ds.saturated.values.all()
     # the floating charges are C V with the pair's mutual capacitance (msm_reference)
     for k in (0, int(np.argmax(shadow[:, 0]))):
-        _, _, _, cap = msm(pos[k], [[((0, 0, 0), 1.0)]] * 2, ds.potential.values[k], lam=load_scenario_from(ds).physics.debye_length_m)
+        _, _, _, cap = msm(
+            pos[k],
+            [[((0, 0, 0), 1.0)]] * 2,
+            ds.potential.values[k],
+            lam=load_scenario_from(ds).physics.debye_length_m,
+        )
         np.testing.assert_allclose(ds.charge.values[k], cap @ ds.potential.values[k], rtol=1e-9)
     # the commands were what the law asked for, through the same capacitance (not held)
     np.testing.assert_allclose(
@@ -168,8 +173,8 @@ def test_pair_forces_of_multi_sphere_craft_sum_to_the_craft_forces(booms_run):
             # is not additive (the charges rearrange), so use the spheres' charges of all three
             q, _, _, _ = msm(pos[k], spheres, v, kc=kc, lam=lam)
             total = np.zeros(3)
-            for (di, ri), qi in zip(spheres[i], q[i], strict=True):
-                for (dj, rj), qj in zip(spheres[j], q[j], strict=True):
+            for (di, _), qi in zip(spheres[i], q[i], strict=True):
+                for (dj, _), qj in zip(spheres[j], q[j], strict=True):
                     d = pos[k, i] + np.asarray(di) - pos[k, j] - np.asarray(dj)
                     r = np.linalg.norm(d)
                     total += kc * qi * qj * (1 + r / lam) * np.exp(-r / lam) / r**2 * d / r
@@ -216,8 +221,8 @@ def test_run_page_shows_the_actuation(booms_run):
 
 
 def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics():
-    """keeping-storm-booms from its start (errors of 1 m and 0.1 rad: the potentials move fast)
-    for 20 s, twice: the library's quasi-static loop, and the full charge dynamics
+    """keeping-storm-booms 5 min after its start (errors of 1 m and 0.1 rad: the potentials
+    move fast) for 20 s, twice: the library's quasi-static loop, and the full charge dynamics
     dQ/dt = I_emit + I_env(V), V = C^-1 Q, with the emitters' local loop
     I_emit = clip(C_cc (V_cmd - V)/tau - I_env, +-I_max), tau = 1 ms, the plasma currents and
     the multi-sphere forces all in numpy (msm_reference), integrated with Radau; the law is the
@@ -229,35 +234,50 @@ def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics():
     spheres, lam, kc = _spheres(sc), sc.physics.debye_length_m, sc.physics.coulomb_constant
     tau, i_max, v_max = 1e-3, 5e-3, 4e4
     p = loop.plant_params()
-    law = jax.jit(loop.charges)
-    qs_field = jax.jit(loop)
+    law = jax.jit(lambda t, y: loop.charges(t, y))
+    qs_field = jax.jit(lambda t, y: loop(t, y))
+
+    @jax.jit
+    def accelerations(t, y, forces):  # gravity, frame, disturbance: the truth model's
+        acc = cartesian.accelerations_from_forces(y, forces, p)
+        return acc + length_accelerations_to_craft(y, loop.disturbance(t))
 
     def mechanics(t, y, forces):
-        acc = cartesian.accelerations_from_forces(jnp.asarray(y), jnp.asarray(forces), p)
-        acc = acc + length_accelerations_to_craft(jnp.asarray(y), loop.disturbance(t))
-        return np.concatenate([y[:, 3:], np.asarray(acc)], axis=1)
+        return np.concatenate([y[:, 3:], np.asarray(accelerations(t, y, forces))], axis=1)
 
     def stiff(t, state):
         y, q_craft = state[:18].reshape(3, 6), state[18:]
-        _, _, _, cap = msm(y[:, :3], spheres, np.zeros(3), kc=kc, lam=lam)
+        solve, cap = msm_arrays(y[:, :3], spheres, kc=kc, lam=lam)
         v = np.linalg.solve(cap, q_craft)
         v_cmd = np.clip(np.linalg.solve(cap, np.asarray(law(t, jnp.asarray(y)))), -v_max, v_max)
         i_env = np.array([_env_current(v[c], spheres[c], 1.0) for c in range(3)])
         i_emit = np.clip(np.diag(cap) * (v_cmd - v) / tau - i_env, -i_max, i_max)
-        _, forces, _, _ = msm(y[:, :3], spheres, v, kc=kc, lam=lam)
-        return np.concatenate([mechanics(t, y, forces).ravel(), i_emit + i_env])
+        return np.concatenate([mechanics(t, y, solve(v)[1]).ravel(), i_emit + i_env])
 
-    ts = np.linspace(0.0, 20.0, 41)
+    # the vectorised reference is the loop-by-loop one
     y0 = np.asarray(a.x0)
-    out0 = loop.outputs(jnp.asarray(ts[:1]), jnp.asarray(y0[None]))
-    state0 = np.concatenate([y0.ravel(), np.asarray(out0.charges[0])])
-    scale = np.concatenate([np.full(18, 1e-12), np.full(3, 1e-18)])
-    ref = solve_ivp(stiff, (0, 20), state0, method="Radau", t_eval=ts, rtol=1e-10, atol=scale)
+    solve0, cap0 = msm_arrays(y0[:, :3], spheres, kc=kc, lam=lam)
+    q_loops, f_loops, _, cap_loops = msm(y0[:, :3], spheres, [3e4, -1e4, 2e4], kc=kc, lam=lam)
+    np.testing.assert_allclose(cap0, cap_loops, rtol=1e-12)
+    np.testing.assert_allclose(solve0([3e4, -1e4, 2e4])[0], np.concatenate(q_loops), rtol=1e-12)
+    np.testing.assert_allclose(solve0([3e4, -1e4, 2e4])[1], f_loops, rtol=1e-10)
+
+    def qs_rhs(t, y):
+        return np.asarray(qs_field(t, jnp.asarray(y.reshape(3, 6)))).ravel()
+
+    # from the state at 5 min (the line still converging, the potentials moving; at t = 0 the
+    # law's allocation switches at every evaluation: z z' = 0 there)
+    start = solve_ivp(qs_rhs, (0, 300), y0.ravel(), method="DOP853", rtol=1e-12, atol=1e-14)
+    assert start.success
+    ts = np.linspace(300.0, 320.0, 41)
+    y_start = start.y[:, -1].reshape(3, 6)
+    out0 = loop.outputs(jnp.asarray(ts[:1]), jnp.asarray(y_start[None]))
+    state0 = np.concatenate([y_start.ravel(), np.asarray(out0.charges[0])])
+    scale = np.concatenate([np.full(18, 1e-12), np.full(3, 1e-16)])
+    span = (ts[0], ts[-1])
+    ref = solve_ivp(stiff, span, state0, method="Radau", t_eval=ts, rtol=1e-10, atol=scale)
     assert ref.success
-    qs = solve_ivp(
-        lambda t, y: np.asarray(qs_field(t, jnp.asarray(y.reshape(3, 6)))).ravel(),
-        (0, 20), y0.ravel(), method="DOP853", t_eval=ts, rtol=1e-12, atol=1e-14,
-    )  # fmt: skip
+    qs = solve_ivp(qs_rhs, span, y_start.ravel(), "DOP853", t_eval=ts, rtol=1e-12, atol=1e-14)
     ys_ref = ref.y[:18].T.reshape(-1, 3, 6)
     ys_qs = qs.y.T.reshape(-1, 3, 6)
     assert np.abs(ys_ref[:, :, :3] - ys_qs[:, :, :3]).max() < 1e-7
@@ -265,12 +285,13 @@ def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics():
     v_qs = np.asarray(outs.actuation["potential"])
     lag = np.asarray(outs.actuation["quasi_static_lag"])
     v_ref = np.stack(
-        [np.linalg.solve(msm(y[:, :3], spheres, np.zeros(3), kc=kc, lam=lam)[3], q) for y, q in
+        [np.linalg.solve(msm_arrays(y[:, :3], spheres, kc=kc, lam=lam)[1], q) for y, q in
          zip(ys_ref, ref.y[18:].T, strict=True)]
     )  # fmt: skip
-    err = np.abs(v_ref - v_qs)[1:]  # t = 0 starts on the quasi-static state
+    err = np.abs(v_ref - v_qs)[1:]  # the start is on the quasi-static state
     assert lag.max() > 0.05  # the potentials do move: there is a lag to find
-    # the real lag follows the estimate (it decays over tau after a change of rate)
+    # the real lag follows the estimate (measured: 0.0023, 0.090, 0.098 V against estimates of
+    # 0.0023, 0.106, 0.116 V; the trajectories within 2.3e-9 m)
     assert np.all(err <= 1.2 * lag[1:] + 1e-3 + 1e-9 * np.abs(v_qs[1:]))
     assert err.max() >= 0.5 * lag[1:].max()
     assert np.abs(v_qs).max() > 2e4

@@ -186,15 +186,19 @@ def test_electrostatics_json_matches_the_numpy_solve(runner, scenario, sets):
     assert set(out) == {"charges_C", "forces_N", "torques_Nm"}
     sc_ = load_scenario(scenario, sets)
     rho = np.asarray(reduced_to_cartesian(np.asarray(sc_.initial.as_list())))[:, :3]
-    spheres = [[(s.offset_m, s.radius_m) for s in sc_.formation.spheres]] * 3 if (
-        sc_.formation.spheres
-    ) else [[((0.0, 0.0, 0.0), 2.0)]] * 3
+    spheres = (
+        [[(s.offset_m, s.radius_m) for s in sc_.formation.spheres]] * 3
+        if (sc_.formation.spheres)
+        else [[((0.0, 0.0, 0.0), 2.0)]] * 3
+    )
     lam = sc_.physics.debye_length_m
     q, forces, torques, _ = msm(rho, spheres, [3e4, -2e4, 1e4], kc=sc_.physics.coulomb_constant,
                                 lam=lam)  # fmt: skip
     for c in range(3):
         np.testing.assert_allclose(out["charges_C"][c], q[c], rtol=1e-11)
-    np.testing.assert_allclose(out["forces_N"], forces, rtol=1e-10, atol=1e-12 * np.abs(forces).max())
+    np.testing.assert_allclose(
+        out["forces_N"], forces, rtol=1e-10, atol=1e-12 * np.abs(forces).max()
+    )
     np.testing.assert_allclose(
         out["torques_Nm"], torques, rtol=1e-9, atol=1e-11 * max(np.abs(torques).max(), 1e-30)
     )

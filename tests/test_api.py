@@ -58,7 +58,9 @@ def test_a_scenario_has_one_coulomb_constant():
     over = ["formation.max_potential_V=40000", "formation.radius_m=2"]
     paper = coulomb_formation.assemble(load_scenario("paper", over))
     assert paper.charge_limit_C == pytest.approx(2.0 * 40e3 / 8.99e9, rel=1e-15)
-    np.testing.assert_allclose(paper.loop.context.charge_limit_C, paper.charge_limit_C)
+    # what the law is told (the loop derives it: `ControlledLoop.context_at`)
+    told = paper.loop.context_at(paper.x0).charge_limit_C
+    np.testing.assert_allclose(told, paper.charge_limit_C, rtol=1e-15)
     codata = 1 / (4 * math.pi * scipy.constants.epsilon_0)
     sc = load_scenario("paper", [*over, f"physics.coulomb_constant={codata!r}"])
     q = coulomb_formation.assemble(sc).charge_limit_C

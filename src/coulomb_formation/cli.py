@@ -519,7 +519,9 @@ def _parse_voltages(text: str, n_craft: int) -> list[float]:
         try:
             v = float(p)
         except ValueError:
-            raise UserError(f"--voltages: {p!r} is not a number (give V1,V2,... in volts)") from None
+            raise UserError(
+                f"--voltages: {p!r} is not a number (give V1,V2,... in volts)"
+            ) from None
         if not np.isfinite(v):
             raise UserError(f"--voltages: {p!r} is not a finite number")
         values.append(v)
@@ -556,9 +558,14 @@ def electrostatics(
     loop = a.loop
     assert loop.layout is not None
     p = loop.plant_params()
-    rho = np.asarray(a.x0)[:, :3]
+    import jax.numpy as jnp
+
     out = solve_electrostatics(
-        rho, np.asarray(v, dtype=float), loop.layout, p.coulomb_constant, p.debye_length_m
+        jnp.asarray(a.x0)[:, :3],
+        jnp.asarray(v, dtype=float),
+        loop.layout,
+        p.coulomb_constant,
+        p.debye_length_m,
     )
     owner = np.argmax(np.asarray(loop.layout.membership), axis=1)
     q = np.asarray(out.sphere_charges_C)

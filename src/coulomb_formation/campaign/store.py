@@ -65,18 +65,15 @@ def batch_dataset(plan: Plan, res: Batch, n_runs: int) -> xr.Dataset:
 
 def _prototype(plan: Plan) -> Batch:
     """A batch of one run with every variable of the store (zeros): names, dtypes and
-    attributes without a solve."""
+    attributes without a solve (the shapes of the loop's `Outputs`, by `jax.eval_shape`)."""
+    import equinox as eqx
+
     n_t = len(plan.ts)
-    zeros3 = np.zeros((1, n_t, 3))
-    outputs = Outputs(
-        charges=zeros3,
-        reduced=np.zeros((1, n_t, 8)),
-        products=zeros3,
-        forces=zeros3,
-        realizable=np.zeros((1, n_t), dtype=bool),
-        middle_offset=np.zeros((1, n_t)) if plan.cartesian else None,
-    )
-    states = np.zeros((1, n_t, 3, 6)) if plan.cartesian else outputs.reduced
+    loop, _ = eqx.combine(jax.tree_util.tree_unflatten(plan.treedef, plan.leaves), plan.static)
+    n = plan.scenario.n_craft
+    states = np.zeros((1, n_t, n, 6)) if plan.cartesian else np.zeros((1, n_t, 8))
+    shapes = jax.eval_shape(loop.outputs, np.asarray(plan.ts), states[0])
+    outputs = jax.tree.map(lambda v: np.zeros((1, *v.shape), dtype=v.dtype), shapes)
     one = np.zeros(1)
     return Batch(
         runs=np.arange(1),

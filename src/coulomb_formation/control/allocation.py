@@ -163,7 +163,9 @@ def _potential_candidates(alpha0, u_p, n, potential: PotentialLimit, i, j):
         )  # fmt: skip
         v, dv = e @ q, e @ dq
         r = (v[i] / v_max[i]) ** 2 - (1.0 if j is None else (v[j] / v_max[j]) ** 2)
-        dr = 2 * v[i] * dv[i] / v_max[i] ** 2 - (0.0 if j is None else 2 * v[j] * dv[j] / v_max[j] ** 2)
+        dr = 2 * v[i] * dv[i] / v_max[i] ** 2 - (
+            0.0 if j is None else 2 * v[j] * dv[j] / v_max[j] ** 2
+        )
         return r, dr
 
     def step(_, a):
@@ -224,7 +226,8 @@ def min_max_charge_member(
     if potential is not None:
         pairs = [(i, j) for (i, j), _ in _CROSSINGS for _sign in (1.0, -1.0)]
         cands = [
-            _potential_candidates(c, p, n, potential, i, j) for c, (i, j) in zip(cands, pairs)
+            _potential_candidates(c, p, n, potential, i, j)
+            for c, (i, j) in zip(cands, pairs, strict=True)
         ]
     for a, b, c in _CHARGE_SQ:
         cands.append(

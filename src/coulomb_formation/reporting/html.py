@@ -688,6 +688,13 @@ _SHOWN = {"theta", "psi", "l12", "l23", "middle_offset", "charge", "q1", "q2", "
           "velocity"}  # fmt: skip
 #: Display units of quantities whose SI values are awkward to read.
 _SCALES = {"A": (1e-6, "μA"), "C": (UC, "μC"), "V": (1e3, "kV"), "C^2": (UC2, "μC²")}
+#: ... and of the actuation variables whose size differs from their unit's usual one.
+_NAME_SCALES = {
+    "emitter_current": (1e-3, "mA"),
+    "environment_current": (1e-3, "mA"),
+    "emitter_headroom": (1e-3, "mA"),
+    "quasi_static_lag": (1.0, "V"),
+}
 
 
 def other_panels(ds: xr.Dataset, skip: set[str] = _SHOWN) -> list[Panel]:
@@ -701,7 +708,7 @@ def other_panels(ds: xr.Dataset, skip: set[str] = _SHOWN) -> list[Panel]:
         if var.ndim > 2:
             continue
         unit = str(var.attrs.get("units", "1"))
-        scale, shown = _SCALES.get(unit, (1.0, unit))
+        scale, shown = _NAME_SCALES.get(str(name), _SCALES.get(unit, (1.0, unit)))
         values = np.asarray(var.values, dtype=float) / scale
         if var.ndim == 1:
             series = [Series(str(name), t, values)]

@@ -279,9 +279,9 @@ class Limits(_Section):
 
     Collision: a centre distance r_ij falls to the contact distance
     d_ij = max(min_distance_m, e_i + e_j), e_c = max_k (|d_k| + R_k) the extent of craft c's
-    spheres (its radius R_c for one sphere at the centre; `contact_distances_m`). Escape: a centre distance exceeds ``max_length_m``. Singularity: the
-    reduced model's |theta| reaches ``max_abs_theta_deg`` (its equations hold tan(theta), paper
-    Eq. 13-14, singular at 90 deg).
+    spheres (its radius R_c for one sphere at the centre; `contact_distances_m`). Escape: a
+    centre distance exceeds ``max_length_m``. Singularity: the reduced model's |theta| reaches
+    ``max_abs_theta_deg`` (its equations hold tan(theta), paper Eq. 13-14, singular at 90 deg).
     """
 
     max_length_m: PositiveFinite = Field(1.0e4, description="escape bound on centre distances, m")
@@ -428,8 +428,8 @@ class Scenario(_Section):
             key = "formation.spheres" if self.formation.spheres is not None else "craft.spheres"
             problems.append(f"{key}: sphere layouts need formation.model = 'cartesian'")
         layouts = craft_spheres(self)
-        for c, k, msg in layout_problems([spheres for _, spheres in layouts]):
-            where = layouts[c][0] if k is None else f"{layouts[c][0]}[{k}]"
+        for index, k, msg in layout_problems([spheres for _, spheres in layouts]):
+            where = layouts[index][0] if k is None else f"{layouts[index][0]}[{k}]"
             problems.append(f"{where}: {msg}")
         act = self.actuation
         if act.kind == "potential":
@@ -671,7 +671,7 @@ def craft_spheres(scenario: Scenario) -> list[tuple[str, list[tuple[list[float],
     ``craft[i].radius_m`` or ``formation.radius_m`` (the key named is then that radius)."""
     f = scenario.formation
     out = []
-    tables = scenario.craft or [None] * scenario.n_craft
+    tables: list[Craft | None] = list(scenario.craft) or [None] * scenario.n_craft
     for i, c in enumerate(tables):
         if c is not None and c.spheres is not None:
             out.append((f"craft[{i}].spheres", [(s.offset_m, s.radius_m) for s in c.spheres]))

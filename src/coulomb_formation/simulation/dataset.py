@@ -11,6 +11,8 @@ and, after a fault, its record (`record_fault`).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import xarray as xr
 
@@ -123,7 +125,7 @@ def _actuation_variables(ds: xr.Dataset, scenario: Scenario, lead, values: dict)
     for name, (dims, unit, long_name) in ACTUATION_VARIABLES.items():
         if name not in values:
             continue
-        attrs = {"long_name": long_name} | ({"units": unit} if unit else {})
+        attrs: dict[str, Any] = {"long_name": long_name} | ({"units": unit} if unit else {})
         if name == "emitter_current":
             attrs["max_current_A"] = scenario.actuation.max_current(scenario.n_craft)
         if name == "commanded_potential":

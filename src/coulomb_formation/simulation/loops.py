@@ -269,9 +269,7 @@ class CartesianLoop(ControlledLoop):
             v_max = jnp.broadcast_to(self.max_potential_V, (y.shape[0],))
             limit = PotentialLimit(elastance=elastance, max_potential_V=v_max)
             ctx = eqx.tree_at(lambda c: c.charge_limit_C, ctx, v_max / jnp.diagonal(elastance))
-            ctx = eqx.tree_at(
-                lambda c: c.potential_limit, ctx, limit, is_leaf=lambda v: v is None
-            )
+            ctx = eqx.tree_at(lambda c: c.potential_limit, ctx, limit, is_leaf=lambda v: v is None)
         return ctx
 
     def elastance(self, y):
@@ -472,7 +470,9 @@ class CartesianLoop(ControlledLoop):
                 names = [k for k in names if k not in ("quasi_static_lag", "emitter_headroom")]
             shape = {"sphere_charge": (len(ts), self.layout.n_spheres), "torque": (*q.shape, 3)}
             extra = {
-                k: jnp.zeros(q.shape, bool) if k == "saturated" else jnp.full(shape.get(k, q.shape), jnp.nan)
+                k: jnp.zeros(q.shape, bool)
+                if k == "saturated"
+                else jnp.full(shape.get(k, q.shape), jnp.nan)
                 for k in names
             }
         if ys.shape[1] != 3:
