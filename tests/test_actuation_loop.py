@@ -51,6 +51,20 @@ def _env_current(v, spheres, sunlit):
     return sum(oml_current(v, r, **PROTONS, sunlit=sunlit) for _, r in spheres)
 
 
+def _shadow(ds, sun_angle_rad=0.0):
+    """(time, craft) True in the Earth's cylindrical shadow: the Sun in the orbit plane, fixed
+    inertially, at sun_angle_rad from Hill +x at t = 0 (docs/physics.md#plasma)."""
+    t = ds.time.values
+    pos = ds.position.transpose("time", "craft", "axis").values
+    r_c = (3.986004418e14 / W**2) ** (1 / 3)
+    phase = sun_angle_rad - W * t
+    s = np.stack([np.cos(phase), np.sin(phase), np.zeros_like(t)], -1)[:, None, :]
+    p = pos.copy()
+    p[..., 0] += r_c
+    along = np.sum(p * s, -1)
+    return (along < 0) & (np.linalg.norm(p - along[..., None] * s, axis=-1) < EARTH_RADIUS_M)
+
+
 # --- floating craft -------------------------------------------------------------------------------
 
 
@@ -77,14 +91,8 @@ def test_craft_without_emitters_float_where_the_currents_balance():
         },
     }
     ds = simulate(validate_scenario(data))
-    t = ds.time.values
     pos = ds.position.transpose("time", "craft", "axis").values
-    r_c = (3.986004418e14 / W**2) ** (1 / 3)
-    s = np.stack([np.cos(-W * t), np.sin(-W * t), np.zeros_like(t)], -1)[:, None, :]
-    p = pos.copy()
-    p[..., 0] += r_c
-    along = np.sum(p * s, -1)
-    shadow = (along < 0) & (np.linalg.norm(p - along[..., None] * s, axis=-1) < EARTH_RADIUS_M)
+    shadow = _shadow(ds)
     assert 2 <= shadow[:, 0].sum() <= 4  # 69.4 min around 11.97 h, sampled every 20 min
     np.testing.assert_array_equal(ds.sunlit.values, (~shadow).astype(float))
     v_sun = root(lambda v: _env_current(v, [(0, 1.0)], 1.0))
@@ -107,6 +115,106 @@ def test_craft_without_emitters_float_where_the_currents_balance():
     np.testing.assert_allclose(
         ds.law_charge.values, np.broadcast_to([2e-6, -2e-6], ds.law_charge.shape), rtol=1e-15
     )
+
+
+# --- a saturated emitter and the eclipse, against the charge dynamics -----------------------------
+
+
+def test_saturated_emitter_and_eclipse_against_the_charge_dynamics():
+    """Two 2 m craft 1 km apart, 0.5 mA emitters, storm plasma (protons), the run starting in
+    the middle of an eclipse (Sun at pi: local midnight), the law asking for +-1e-5 C (+-44.8 kV,
+    clipped to +-40 kV). Craft 1 would need 0.857 mA to hold +40 kV: its emitter saturates at
+    +0.5 mA and it sits where the currents balance, short of its command (its charge lags the
+    law's). Craft 2 holds -40 kV; the emitter's current changes by the photoelectron current
+    j_ph0 pi R^2 when it leaves the shadow. Checked sample by sample against the OML currents
+    and brentq, and at the start against a Radau integration of the charge dynamics
+    dQ/dt = I_emit + I_env(C^-1 Q) with the emitters' local loop (docs/physics.md#actuation)."""
+    i_max, radius = 5e-4, 2.0
+    data = {
+        "name": "emitters",
+        "duration_h": 1.5,
+        "output_dt_s": 300.0,
+        "formation": {"model": "cartesian", "radius_m": radius, "max_potential_V": 4e4},
+        "craft": [{"position_m": [0.0, 500.0, 0.0]}, {"position_m": [0.0, -500.0, 0.0]}],
+        "controller": {"name": "constant-charge", "charges_C": [1e-5, -1e-5]},
+        "actuation": {"kind": "potential", "max_current_A": i_max},
+        "plasma": {
+            "electron_density_m3": 1e6,
+            "electron_temperature_eV": 5e3,
+            "ion_density_m3": 1e6,
+            "ion_temperature_eV": 1e4,
+            "ion_mass_amu": 1.007276467,
+            "sunlight": "equinox",
+            "sun_angle_rad": math.pi,
+        },
+    }
+    sc = validate_scenario(data)
+    ds = simulate(sc)
+    spheres, lam, kc = _spheres(sc), sc.physics.debye_length_m, sc.physics.coulomb_constant
+    shadow = _shadow(ds, math.pi)
+    dark = shadow[:, 0]
+    assert dark[0] and not dark[-1] and 3 <= dark.sum() <= 8  # 69.4 min centred at t = 0
+    np.testing.assert_array_equal(ds.sunlit.values, (~shadow).astype(float))
+    v, i_emit = ds.potential.values, ds.emitter_current.values
+    pos = ds.position.transpose("time", "craft", "axis").values
+    for k in range(ds.sizes["time"]):
+        lit = float(not dark[k])
+        # craft 1: saturated at +I_max, at the root of I_max + I_env(V)
+        v_b = root(lambda x, lit=lit: i_max + _env_current(x, spheres[0], lit))
+        assert 2e4 < v_b < 4e4
+        # (1e-8: the reference's scipy m_e is CODATA 2022, the library's CODATA 2018, 1.4e-9
+        # relative apart, docs/physics.md#constants)
+        np.testing.assert_allclose(v[k, 0], v_b, rtol=1e-8)
+        assert i_emit[k, 0] == pytest.approx(i_max, rel=1e-12) and ds.saturated.values[k, 0]
+        # craft 2: held at its command, the emitter cancelling the plasma
+        assert v[k, 1] == pytest.approx(-4e4, rel=1e-12) and not ds.saturated.values[k, 1]
+        np.testing.assert_allclose(
+            i_emit[k, 1], -_env_current(-4e4, spheres[1], lit), rtol=1e-8
+        )
+        np.testing.assert_allclose(ds.power.values[k], np.abs(v[k] * i_emit[k]), rtol=1e-12)
+        _, _, _, cap = msm(pos[k], spheres, v[k], kc=kc, lam=lam)
+        np.testing.assert_allclose(ds.charge.values[k], cap @ v[k], rtol=1e-10)
+        v_cmd = np.clip(np.linalg.solve(cap, [1e-5, -1e-5]), -4e4, 4e4)
+        np.testing.assert_allclose(ds.commanded_potential.values[k], v_cmd, rtol=1e-10)
+    # the saturated craft's charge lags the law's: C V_b, not 1e-5 C
+    assert (ds.charge.values[:, 0] < 0.8e-5).all()
+    # leaving the shadow, the held craft's emitter takes over the photoelectrons, -j_ph0 pi R^2
+    k_sun = int(np.argmin(dark))
+    np.testing.assert_allclose(
+        i_emit[k_sun, 1] - i_emit[0, 1], -2e-5 * np.pi * radius**2, rtol=1e-9
+    )
+    assert ds.power.values[0, 0] == pytest.approx(v[0, 0] * i_max, rel=1e-12)
+
+    # the charge dynamics from uncharged craft at the start's positions (Radau, numpy currents)
+    tau = 1e-3
+    _, cap = msm_arrays(pos[0], spheres, kc=kc, lam=lam)
+    v_cmd = np.clip(np.linalg.solve(cap, [1e-5, -1e-5]), -4e4, 4e4)
+
+    def currents(q):
+        volts = np.linalg.solve(cap, q)
+        i_env = np.array([_env_current(volts[c], spheres[c], 0.0) for c in range(2)])
+        emit = np.clip(np.diag(cap) * (v_cmd - volts) / tau - i_env, -i_max, i_max)
+        return volts, emit, i_env
+
+    def rhs(_, q):
+        _, emit, i_env = currents(q)
+        return emit + i_env
+
+    ts = np.linspace(0.0, 0.5, 501)
+    ode = solve_ivp(rhs, (0, 0.5), np.zeros(2), "Radau", t_eval=ts, rtol=1e-11, atol=1e-18)
+    assert ode.success
+    v_end, emit_end, _ = currents(ode.y[:, -1])
+    np.testing.assert_allclose(v_end, v[0], rtol=1e-7, atol=1e-3)
+    assert emit_end[0] == i_max
+    v1 = np.array([np.linalg.solve(cap, q)[0] for q in ode.y.T])
+    assert np.all(np.diff(v1) >= -1e-9)  # it charges up monotonically to the balance
+    # at most I_max flows in: by t = 0.5 C_11 V_b / I_max it is at most half way
+    t_half = 0.5 * cap[0, 0] * v[0, 0] / i_max
+    assert np.interp(t_half, ts, v1) <= 0.5 * v[0, 0]
+    # an unsaturated local loop would be at 90 % after tau ln 10 = 2.3 ms; the limited
+    # current takes several times longer
+    t_90 = ts[np.argmax(v1 >= 0.9 * v[0, 0])]
+    assert t_90 > 3 * tau * math.log(10), t_90
 
 
 # --- a closed-loop run through the CLI ------------------------------------------------------------
@@ -152,6 +260,9 @@ def test_closed_loop_samples_match_the_numpy_multi_sphere_solve(booms_run):
         np.testing.assert_allclose(ds.power.values[k], np.abs(v * np.asarray(i_emit)), rtol=1e-8)
     assert np.abs(ds.potential.values).max() <= 4e4 * (1 + 1e-12)
     assert np.abs(ds.potential.values).max() > 3.9e4  # the start's errors ask for the limit
+    # the law is told the formation's potential limit, so its commands are never clipped and
+    # the realised craft charges are the law's, even with the potentials at the limit
+    np.testing.assert_allclose(ds.charge.values, ds.law_charge.values, rtol=1e-9)
     assert not ds.saturated.values.any()
     assert np.abs(ds.emitter_current.values).max() < 5e-3
     assert (ds.quasi_static_lag.values < 5.0).all() and (ds.emitter_headroom.values > 0).all()

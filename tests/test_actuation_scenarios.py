@@ -7,10 +7,13 @@ tests/msm_reference.py. Nothing here integrates a closed loop (tests/test_actuat
 import json
 import math
 import re
+import subprocess
+import sys
 import tomllib
 
 import numpy as np
 import pytest
+import tomli_w
 from msm_reference import msm
 from scipy import constants as sc
 
@@ -224,3 +227,68 @@ def test_electrostatics_table_and_user_errors(runner):
         assert expected in " ".join(result.output.split())
     result = runner.invoke(app, ["electrostatics", "keeping-storm"])
     assert result.exit_code == EXIT_USER_ERROR and "--voltages" in result.output
+
+
+# --- bad keys through the CLI --------------------------------------------------------------------
+
+
+def _storm_toml(tmp_path, name, edit):
+    """keeping-storm's TOML with one table edited (a key set to None is removed), as a file."""
+    data = _storm()
+    edit(data)
+    for key in [k for k, v in data.items() if v is None]:
+        del data[key]
+    path = tmp_path / f"{name}.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+BAD_FILES = {
+    "actuation": (
+        lambda d: d["actuation"].update(max_current_A=[5e-3, -1e-3, 5e-3]),
+        "actuation.max_current_A[1]: Input should be greater than or equal to 0 (got -0.001)",
+    ),
+    "plasma": (
+        lambda d: d["plasma"].update(electron_temperatur_eV=5e3),
+        "plasma.electron_temperatur_eV: unknown key; did you mean 'electron_temperature_eV'",
+    ),
+    "craft": (
+        lambda d: d.update(
+            initial=None,
+            craft=[
+                {"position_m": [40.0, 0, 0], "spheres": [{"radius_m": 0.0}]},
+                {"position_m": [0.0, 0, 0]},
+                {"position_m": [-30.0, 0, 0]},
+            ],
+        ),
+        "craft[0].spheres[0].radius_m",
+    ),
+}
+
+
+@pytest.mark.parametrize("which", sorted(BAD_FILES))
+def test_bad_actuation_files_exit_2_naming_the_key(runner, tmp_path, which):
+    """`coulomb run FILE` with a bad [actuation], [plasma] or [[craft]] key: exit 2, one line
+    naming the key, no results written."""
+    edit, expected = BAD_FILES[which]
+    path = _storm_toml(tmp_path, which, edit)
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["run", str(path), "--out", str(out)])
+    assert result.exit_code == EXIT_USER_ERROR, result.output
+    message = " ".join(result.output.split())
+    assert message.startswith("error: ") and expected in message, message
+    assert "Traceback" not in result.output and not out.exists()
+
+
+def test_bad_sphere_key_console_script_one_line(tmp_path):
+    """The real entry point (python -m coulomb_formation): one line on stderr, exit 2."""
+    edit, expected = BAD_FILES["craft"]
+    path = _storm_toml(tmp_path, "craft", edit)
+    proc = subprocess.run(
+        [sys.executable, "-m", "coulomb_formation", "run", str(path), "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == EXIT_USER_ERROR, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and expected in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr

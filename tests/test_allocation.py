@@ -200,3 +200,81 @@ def test_stiffen_takes_the_stiffest_member_within_the_limits(b, holds):
         jnp.asarray(g), jnp.asarray(b), Q_MAX, stiffness_row=row, min_stiffness=0.0
     )
     assert float(c @ got) > float(c @ np.asarray(plain.products))
+
+
+# --- the potential limit (docs/actuation.md, "What the law is told") --------------------------
+
+
+@jax.jit
+def _allocate_plain(g, b, q_max, limit):
+    return allocate_charges(g, b, q_max, prefer_tension=False, potential=limit)
+
+
+@jax.jit
+def _allocate_stiff(g, b, q_max, row, limit):
+    return allocate_charges(
+        g, b, q_max, stiffness_row=row, min_stiffness=0.0, stiffen=True, potential=limit
+    )
+
+
+def _formation_elastance(lam):
+    """E = C^-1 of three 2 m spheres on the radial 40 m / 30 m line (numpy MSM reference)."""
+    from msm_reference import msm
+
+    rho = np.array([[40.0, 0, 0], [0.0, 0, 0], [-30.0, 0, 0]])
+    _, _, _, cap = msm(rho, [[((0, 0, 0), 2.0)]] * 3, np.zeros(3), lam=lam)
+    return np.linalg.inv(cap)
+
+
+@pytest.mark.parametrize(
+    "b", [(1.1e-6, 1.8e-6), (-1e-6, -5e-7), (3e-7, -2e-7), (4e-6, 4e-6)]
+)  # fmt: skip
+def test_potential_limit_allocation_against_a_scan(b):
+    """With the formation's potential limit (|V_i| <= 40 kV on V = E q) the min-max member
+    minimises max |V_i| over the family, the stiffest member (``stiffen``) is the stiffest with
+    every |V_i| <= 40 kV, both found by a dense numpy scan; an unaffordable demand (the last b)
+    is scaled until the largest |V_i| is 40 kV."""
+    from coulomb_formation.control.allocation import (
+        PotentialLimit,
+        middle_stiffness_row,
+        product_family,
+    )
+
+    lam = 525.66
+    e = _formation_elastance(lam)
+    v_max = np.full(3, 4e4)
+    limit = PotentialLimit(elastance=jnp.asarray(e), max_potential_V=jnp.asarray(v_max))
+    q_max = jnp.asarray(v_max / np.diag(e))
+    g = jnp.asarray(g_lengths(40.0, 30.0))
+    b = jnp.asarray(b)
+    row = middle_stiffness_row(40.0, 30.0, COULOMB_CONSTANT_CODATA, 100.0, jnp.inf)
+    u_p, n = (np.asarray(v) for v in product_family(g, b))
+    scale = np.linalg.norm(u_p)
+    alpha = scale * np.tan(np.pi * (np.linspace(0, 1, 2_000_001)[1:-1] - 0.5))
+    u = u_p[None] + alpha[:, None] * n[None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.stack(
+            [np.sqrt(u[:, 0] * u[:, 1] / u[:, 2]), np.sign(u[:, 0]) * np.sqrt(u[:, 0] * u[:, 2] /
+             u[:, 1]), np.sign(u[:, 1]) * np.sqrt(u[:, 1] * u[:, 2] / u[:, 0])], -1
+        )  # fmt: skip
+    realizable = u[:, 0] * u[:, 1] * u[:, 2] > 0
+    cost = np.where(realizable, np.max((q @ e.T) ** 2 / v_max**2, axis=1), np.inf)
+    stiffness = u @ np.asarray(row)
+    plain = _allocate_plain(g, b, q_max, limit)
+    v = e @ np.asarray(plain.charges)
+    best = float(np.nanmin(cost))
+    if best <= 1:
+        assert float(plain.fraction) == 1.0
+        assert np.max(v**2 / v_max**2) == pytest.approx(best, rel=1e-5)
+        stiff = _allocate_stiff(g, b, q_max, row, limit)
+        v_stiff = e @ np.asarray(stiff.charges)
+        assert np.abs(v_stiff).max() <= 4e4 * (1 + 1e-8)
+        k_best = stiffness[cost <= 1].max()
+        assert float(stiff.products @ row) == pytest.approx(k_best, rel=1e-5)
+        assert np.abs(v_stiff).max() == pytest.approx(4e4, rel=1e-8)  # on the budget's edge
+    else:  # scaled: the most-loaded craft exactly at the limit, the demand's direction kept
+        assert float(plain.fraction) < 1.0
+        assert np.abs(v).max() == pytest.approx(4e4, rel=1e-9)
+        achieved = np.asarray(g) @ np.asarray(plain.products)
+        np.testing.assert_allclose(achieved, float(plain.fraction) * np.asarray(b), rtol=1e-9)
+        assert float(plain.fraction) == pytest.approx(1.0 / best, rel=1e-4)
