@@ -168,9 +168,7 @@ def test_saturated_emitter_and_eclipse_against_the_charge_dynamics():
         assert i_emit[k, 0] == pytest.approx(i_max, rel=1e-12) and ds.saturated.values[k, 0]
         # craft 2: held at its command, the emitter cancelling the plasma
         assert v[k, 1] == pytest.approx(-4e4, rel=1e-12) and not ds.saturated.values[k, 1]
-        np.testing.assert_allclose(
-            i_emit[k, 1], -_env_current(-4e4, spheres[1], lit), rtol=1e-8
-        )
+        np.testing.assert_allclose(i_emit[k, 1], -_env_current(-4e4, spheres[1], lit), rtol=1e-8)
         np.testing.assert_allclose(ds.power.values[k], np.abs(v[k] * i_emit[k]), rtol=1e-12)
         _, _, _, cap = msm(pos[k], spheres, v[k], kc=kc, lam=lam)
         np.testing.assert_allclose(ds.charge.values[k], cap @ v[k], rtol=1e-10)
