@@ -212,10 +212,13 @@ def test_electrostatics_json_matches_the_numpy_solve(runner, scenario, sets):
 
 
 def test_electrostatics_table_and_user_errors(runner):
-    result = runner.invoke(app, ["electrostatics", "keeping-storm-booms", "--voltages=-3e4,3e4,0"])
+    args = ["electrostatics", "keeping-storm-booms", "--voltages=-3e4,3e4,0"]
+    # a wide terminal: in 80 columns rich wraps the headers over two lines
+    result = runner.invoke(app, args, env={"COLUMNS": "160"})
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
-    assert "sphere charges (μC)" in text and "torque (N m)" in text and "525.7" in text
+    assert "sphere charges (μC)" in text and "torque (N m)" in text
+    assert f"Debye length {_debye_m(1e6, 5e3):.6g} m" in text  # 525.659 m, scipy's constants
     for voltages, expected in [
         ("1,2", "--voltages: the scenario has 3 craft, got 2 potentials"),
         ("1,2,x", "--voltages: 'x' is not a number"),
