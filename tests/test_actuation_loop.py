@@ -441,3 +441,35 @@ def test_campaign_disperses_the_electron_temperature(tmp_path):
             )
     assert ds.saturated.values[:, 0, 0].all()  # +13 kV on a 2 m sphere needs more than 0.3 mA
     assert np.ptp(ds.potential.values[:, 0, 0]) > 100.0  # the saturated potential follows T_e
+
+
+def test_campaign_store_of_multi_sphere_craft(tmp_path):
+    """A store of body + boom craft (9 spheres): the ``sphere`` coordinates have no run axis and
+    are written once, at creation; a batch's region writes the sphere charges (a prototype
+    batch, no solve: a full booms campaign compiles for minutes)."""
+    from coulomb_formation.campaign.plan import Plan
+    from coulomb_formation.campaign.store import _prototype, create_store, write_batch
+
+    # a given step: the stable one is found from the field's Jacobian (compiled: minutes)
+    sc = load_scenario(
+        "keeping-storm-booms", ["duration_h=0.1", "output_dt_s=60", "campaign.dt_s=10"]
+    )
+    plan = Plan(sc, 2)  # without its batch program
+    path = tmp_path / "booms.zarr"
+    create_store(path, plan, 0, 3)
+    proto = _prototype(plan)
+    charges = np.arange(1.0, 10.0) * 1e-7
+    outputs = proto.solution.outputs
+    act = dict(outputs.actuation)
+    act["sphere_charge"] = np.broadcast_to(charges, act["sphere_charge"].shape).copy()
+    solution = proto.solution._replace(outputs=outputs._replace(actuation=act))
+    res = proto._replace(runs=np.array([2]), solution=solution, status=np.array(["ok"], object))
+    write_batch(path, plan, res, 3, 1)
+    ds = open_campaign(path).load()
+    np.testing.assert_array_equal(ds.sphere_craft.values, [1, 1, 1, 2, 2, 2, 3, 3, 3])
+    assert ds.sphere_charge.dims == ("run", "time", "sphere")
+    np.testing.assert_array_equal(ds.sphere_charge.values[2, 0], charges)
+    assert np.isnan(ds.sphere_charge.values[:2]).all() and list(ds.status.values[1:]) == [
+        "pending",
+        "ok",
+    ]

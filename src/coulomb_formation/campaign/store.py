@@ -111,9 +111,15 @@ def create_store(path: Path, plan: Plan, seed: int, n_runs: int) -> None:
         {"long_name": "1 once the batch's runs are written (written after them)"},
     )
     encoding["batch_done"] = {"chunks": (1,)}
+    # the sphere coordinates of multi-sphere craft (no run axis): written once, here
+    spheres = {k: c.variable for k, c in ds1.coords.items() if c.dims == ("sphere",)}
     ds = xr.Dataset(
         variables,
-        coords={"run": ("run", np.arange(n_runs)), "time": ("time", plan.ts, {"units": "s"})},
+        coords={
+            "run": ("run", np.arange(n_runs)),
+            "time": ("time", plan.ts, {"units": "s"}),
+            **spheres,
+        },
     )
     ds.attrs.update(
         scenario=plan.scenario.name,
@@ -150,7 +156,7 @@ def write_batch(path: Path, plan: Plan, res: Batch, n_runs: int, batch: int) -> 
     ds = batch_dataset(plan, res, n_runs)
     start = batch * plan.batch_size
     region = {"run": slice(start, start + ds.sizes["run"])}
-    fixed = [c for c in ("time", "craft", "axis") if c in ds.coords]  # written at creation
+    fixed = [c for c in ds.coords if "run" not in ds[c].dims]  # written at creation
     ds.drop_vars(fixed).to_zarr(path, region=region, consolidated=False)
     flag = xr.Dataset({"batch_done": ("batch", np.ones(1, dtype="i1"))})
     flag.to_zarr(path, region={"batch": slice(batch, batch + 1)}, consolidated=False)

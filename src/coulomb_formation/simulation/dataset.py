@@ -135,7 +135,9 @@ def _actuation_variables(ds: xr.Dataset, scenario: Scenario, lead, values: dict)
         layouts = craft_spheres(scenario)
         owner = [c + 1 for c, (_, spheres) in enumerate(layouts) for _ in spheres]
         ds.coords["sphere"] = np.arange(1, len(owner) + 1)
-        ds["sphere_craft"] = ("sphere", np.asarray(owner), {"long_name": "craft of each sphere"})
+        ds.coords["sphere_craft"] = (
+            "sphere", np.asarray(owner), {"long_name": "craft of each sphere"}
+        )  # fmt: skip
     ds.attrs["actuation"] = scenario.actuation.kind
 
 
