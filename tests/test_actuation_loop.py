@@ -417,6 +417,9 @@ def test_campaign_disperses_the_electron_temperature(tmp_path):
     data.update(duration_h=0.5, output_dt_s=300.0, disturbance={"kind": "none"})
     data["controller"] = {"name": "constant-charge", "charges_C": [3e-6, -3e-6, 2e-6]}
     data["actuation"]["max_current_A"] = 3e-4
+    # a given step: the stable one needs the field's Jacobian compiled (the checks below are at
+    # the first sample, which no step changes)
+    data["campaign"] = {**data.get("campaign", {}), "dt_s": 30.0}
     key = "plasma.electron_temperature_eV"
     data["dispersions"] = {key: {"dist": "uniform", "low": 3e3, "high": 7e3}}
     sc = validate_scenario(data)

@@ -185,14 +185,14 @@ def test_optional_outputs_get_their_panels(paper):
     ds = paper.copy()
     t = ds["time"].values
     ds["power"] = (("time", "craft"), np.ones((len(t), 3)), {"units": "W"})
-    ds["emitter_current"] = (("time", "craft"), np.full((len(t), 3), 2e-6), {"units": "A"})
+    ds["emitter_current"] = (("time", "craft"), np.full((len(t), 3), 2e-3), {"units": "A"})
     ds = ds.assign_coords(craft=[1, 2, 3])
     figs = figures_of(h.run_figures(ds))
     labels = [f.layout[k].title.text for f in figs for k in f.layout if k.startswith("yaxis")]
-    assert "power (W)" in labels and "emitter_current (μA)" in labels
+    assert "power (W)" in labels and "emitter_current (mA)" in labels  # emitters: milliamperes
     other = next(f for f in figs if any(t.name == "emitter_current 2" for t in f.data))
     trace = next(t for t in other.data if t.name == "emitter_current 2")
-    assert np.allclose(trace.y, 2.0)  # shown in microamperes
+    assert np.allclose(trace.y, 2.0)  # shown in milliamperes
 
 
 def test_a_run_stopped_by_a_fault_and_four_craft_get_pages(paper, truth):
