@@ -376,7 +376,8 @@ def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics():
 
     # from the state at 5 min (the line still converging, the potentials moving; at t = 0 the
     # law's allocation switches at every evaluation: z z' = 0 there)
-    start = solve_ivp(qs_rhs, (0, 300), y0.ravel(), method="DOP853", rtol=1e-12, atol=1e-14)
+    # (any state 5 min in will do: both integrations below start from the same one)
+    start = solve_ivp(qs_rhs, (0, 300), y0.ravel(), method="DOP853", rtol=1e-7, atol=1e-9)
     assert start.success
     ts = np.linspace(300.0, 320.0, 41)
     y_start = start.y[:, -1].reshape(3, 6)
