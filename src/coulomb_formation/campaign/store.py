@@ -15,6 +15,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
 import xarray as xr
 
@@ -47,7 +48,7 @@ def batch_dataset(plan: Plan, res: Batch, n_runs: int) -> xr.Dataset:
     """The runs of batch ``res`` below ``n_runs`` as a Dataset of the store's variables."""
     keep = res.runs < n_runs
     sol = res.solution
-    outputs = Outputs(*(None if v is None else v[keep] for v in sol.outputs))
+    outputs = Outputs(*jax.tree.map(lambda v: v[keep], tuple(sol.outputs)))
     ds = to_dataset(plan.scenario, plan.ts, sol.states[keep], outputs)
     ds.attrs = {}
     for key, values in res.values.items():
@@ -64,18 +65,15 @@ def batch_dataset(plan: Plan, res: Batch, n_runs: int) -> xr.Dataset:
 
 def _prototype(plan: Plan) -> Batch:
     """A batch of one run with every variable of the store (zeros): names, dtypes and
-    attributes without a solve."""
+    attributes without a solve (the shapes of the loop's `Outputs`, by `jax.eval_shape`)."""
+    import equinox as eqx
+
     n_t = len(plan.ts)
-    zeros3 = np.zeros((1, n_t, 3))
-    outputs = Outputs(
-        charges=zeros3,
-        reduced=np.zeros((1, n_t, 8)),
-        products=zeros3,
-        forces=zeros3,
-        realizable=np.zeros((1, n_t), dtype=bool),
-        middle_offset=np.zeros((1, n_t)) if plan.cartesian else None,
-    )
-    states = np.zeros((1, n_t, 3, 6)) if plan.cartesian else outputs.reduced
+    loop, _ = eqx.combine(jax.tree_util.tree_unflatten(plan.treedef, plan.leaves), plan.static)
+    n = plan.scenario.n_craft
+    states = np.zeros((1, n_t, n, 6)) if plan.cartesian else np.zeros((1, n_t, 8))
+    shapes = jax.eval_shape(loop.outputs, np.asarray(plan.ts), states[0])
+    outputs = jax.tree.map(lambda v: np.zeros((1, *v.shape), dtype=v.dtype), shapes)
     one = np.zeros(1)
     return Batch(
         runs=np.arange(1),
@@ -113,9 +111,15 @@ def create_store(path: Path, plan: Plan, seed: int, n_runs: int) -> None:
         {"long_name": "1 once the batch's runs are written (written after them)"},
     )
     encoding["batch_done"] = {"chunks": (1,)}
+    # the sphere coordinates of multi-sphere craft (no run axis): written once, here
+    spheres = {k: c.variable for k, c in ds1.coords.items() if c.dims == ("sphere",)}
     ds = xr.Dataset(
         variables,
-        coords={"run": ("run", np.arange(n_runs)), "time": ("time", plan.ts, {"units": "s"})},
+        coords={
+            "run": ("run", np.arange(n_runs)),
+            "time": ("time", plan.ts, {"units": "s"}),
+            **spheres,
+        },
     )
     ds.attrs.update(
         scenario=plan.scenario.name,
@@ -152,7 +156,7 @@ def write_batch(path: Path, plan: Plan, res: Batch, n_runs: int, batch: int) -> 
     ds = batch_dataset(plan, res, n_runs)
     start = batch * plan.batch_size
     region = {"run": slice(start, start + ds.sizes["run"])}
-    fixed = [c for c in ("time", "craft", "axis") if c in ds.coords]  # written at creation
+    fixed = [c for c in ds.coords if "run" not in ds[c].dims]  # written at creation
     ds.drop_vars(fixed).to_zarr(path, region=region, consolidated=False)
     flag = xr.Dataset({"batch_done": ("batch", np.ones(1, dtype="i1"))})
     flag.to_zarr(path, region={"batch": slice(batch, batch + 1)}, consolidated=False)

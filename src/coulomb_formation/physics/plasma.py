@@ -44,16 +44,13 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from coulomb_formation.constants import EPSILON_0
-
-#: Elementary charge, C (exact, SI 2019; CODATA 2018).
-ELEMENTARY_CHARGE_C = 1.602176634e-19
-#: Electron mass, kg (CODATA 2018).
-ELECTRON_MASS_KG = 9.1093837015e-31
-#: Atomic mass constant (1 u = 1 Da), kg (CODATA 2018). A proton is 1.007276467 u.
-ATOMIC_MASS_UNIT_KG = 1.66053906660e-27
-#: Earth's equatorial radius, m (WGS 84 / IERS Conventions 2010 Table 1.1: 6378136.6 m).
-EARTH_RADIUS_M = 6378136.6
+from coulomb_formation.constants import (
+    ATOMIC_MASS_UNIT_KG,
+    EARTH_RADIUS_M,
+    ELECTRON_MASS_KG,
+    ELEMENTARY_CHARGE_C,
+    EPSILON_0,
+)
 
 Sunlight = Literal["always", "never", "equinox"]
 DebyeKind = Literal["electron", "combined"]
@@ -263,3 +260,27 @@ def sunlit_fraction(
     along = p @ s
     perp = jnp.linalg.norm(p - along[:, None] * s[None, :], axis=-1)
     return jnp.where((along < 0) & (perp < earth_radius_m), 0.0, 1.0)
+
+
+class Environment(eqx.Module):
+    """The plasma around a formation and its sunlight, as the truth model uses them (a pytree).
+
+    plasma: `Plasma`; sun_angle_rad: phi0 of `sun_direction`; sunlight (static): "always",
+    "never" or "equinox"; debye (static): the kind of `debye_length` that gives the model's
+    Debye length, or None where the scenario gives its own (``physics.debye_length_m``).
+    """
+
+    plasma: Plasma
+    sun_angle_rad: Array
+    sunlight: Sunlight = eqx.field(static=True, default="always")
+    debye: DebyeKind | None = eqx.field(static=True, default=None)
+
+    def sunlit(self, t_s, rho: Array, mean_motion, orbit_radius_m) -> Array:
+        """`sunlit_fraction` of craft at Hill positions rho (N, 3) at time t (N,)."""
+        return sunlit_fraction(
+            t_s, rho, mean_motion, orbit_radius_m, self.sunlight, self.sun_angle_rad
+        )
+
+    def debye_length_m(self) -> Array:
+        """The plasma's Debye length (`debye_length` of kind ``debye``; electron if None), m."""
+        return debye_length(self.plasma, self.debye or "electron")
