@@ -39,11 +39,43 @@ def settle_time_h(ds):
     )
 
 
-def main(extra):
-    print(
-        f"{'variant':26s} {'|th|':>8s} {'|psi|':>8s} {'|dl12|':>8s} {'|dl23|':>8s} "
-        f"{'peak kV':>8s} {'ok':>4s} {'settled h':>9s} {'wall s':>7s}"
+def metrics(sc, ds) -> dict:
+    """The keeping metrics of one run: last-6-h maxima, peak potential (kV), whether every
+    sample is realizable and within the potential limit, and the settle time (h)."""
+    last = ds.where(ds.time >= float(ds.time[-1]) - 6 * 3600, drop=True)
+    q = np.stack([ds.q1, ds.q2, ds.q3])
+    ph = sc.physics
+    peak_q = np.nanmax(np.abs(q))
+    peak_v = float(
+        sphere_potential(peak_q, sc.formation.radius_m, ph.debye_length_m, ph.coulomb_constant)
     )
+    ok = bool(ds.realizable.all()) and peak_v <= sc.formation.max_potential_V * (1 + 1e-9)
+    return {
+        "theta": float(abs(last.theta).max()),
+        "psi": float(abs(last.psi).max()),
+        "dl12": float(abs(last.l12 - 40).max()),
+        "dl23": float(abs(last.l23 - 30).max()),
+        "peak_kV": peak_v / 1e3,
+        "ok": ok,
+        "settled_h": settle_time_h(ds),
+    }
+
+
+HEADER = (
+    f"{'variant':26s} {'|th|':>8s} {'|psi|':>8s} {'|dl12|':>8s} {'|dl23|':>8s} "
+    f"{'peak kV':>8s} {'ok':>4s} {'settled h':>9s} {'wall s':>7s}"
+)
+
+
+def row(name, m, wall) -> str:
+    return (
+        f"{name:26s} {m['theta']:8.1e} {m['psi']:8.1e} {m['dl12']:8.2f} {m['dl23']:8.2f} "
+        f"{m['peak_kV']:8.2f} {'yes' if m['ok'] else 'NO':>4s} {m['settled_h']:9.1f} {wall:7.1f}"
+    )
+
+
+def main(extra):
+    print(HEADER)
     for name, overrides in VARIANTS.items():
         t0 = time.perf_counter()
         try:
@@ -52,21 +84,7 @@ def main(extra):
         except Exception as exc:  # report and go on: a variant may not be available
             print(f"{name:26s} failed: {exc}")
             continue
-        wall = time.perf_counter() - t0
-        last = ds.where(ds.time >= float(ds.time[-1]) - 6 * 3600, drop=True)
-        q = np.stack([ds.q1, ds.q2, ds.q3])
-        ph = sc.physics
-        peak_q = np.nanmax(np.abs(q))
-        peak_v = float(
-            sphere_potential(peak_q, sc.formation.radius_m, ph.debye_length_m, ph.coulomb_constant)
-        )
-        ok = bool(ds.realizable.all()) and peak_v <= sc.formation.max_potential_V * (1 + 1e-9)
-        print(
-            f"{name:26s} {float(abs(last.theta).max()):8.1e} {float(abs(last.psi).max()):8.1e} "
-            f"{float(abs(last.l12 - 40).max()):8.2f} {float(abs(last.l23 - 30).max()):8.2f} "
-            f"{peak_v / 1e3:8.2f} {'yes' if ok else 'NO':>4s} {settle_time_h(ds):9.1f} "
-            f"{wall:7.1f}"
-        )
+        print(row(name, metrics(sc, ds), time.perf_counter() - t0))
 
 
 if __name__ == "__main__":

@@ -13,6 +13,8 @@ The public API (README, "Python API")::
 - campaigns: `run_campaign`, `open_campaign`; reports: `build_report`, `campaign_report`;
 - controllers: `register_controller`, `ControlContext`, `available_controllers`;
 - analysis: `equilibrium`, `scenario_modes`;
+- tuning (docs/tuning.md): `TuningProblem` (the cost and its exact gradient over a controller's
+  gains, a user's registered one included), `cost_and_grad`, `KeepingCost`, `run_tune`;
 - errors: `CoulombError`, `UserError`, `ScenarioError`, `CampaignError`, `CampaignStalled`,
   `RunFault` (docs/errors.md).
 
@@ -48,6 +50,10 @@ _PUBLIC = {
     "available_controllers": "coulomb_formation.control",
     "equilibrium": "coulomb_formation.analysis.equilibrium",
     "scenario_modes": "coulomb_formation.analysis.linear",
+    "TuningProblem": "coulomb_formation.tuning",
+    "KeepingCost": "coulomb_formation.tuning",
+    "cost_and_grad": "coulomb_formation.tuning",
+    "run_tune": "coulomb_formation.tuning",
     "CoulombError": "coulomb_formation.errors",
     "UserError": "coulomb_formation.errors",
     "CampaignError": "coulomb_formation.errors",

@@ -262,6 +262,56 @@ def montecarlo(
     typer.echo(f"{runs} runs ({failed} failed) in {store} ({wall:.1f} s, {runs / wall:.1f} runs/s)")
 
 
+@app.command()
+def tune(
+    scenario: Annotated[str, typer.Argument(help="built-in scenario name or TOML file")],
+    out: Annotated[Path, typer.Option(help="output folder: tuned.toml, tuning.json, tuning.png")],
+    params: Annotated[
+        str | None,
+        typer.Option(help="comma-separated controller keys to tune (default: all its gains)"),
+    ] = None,
+    iterations: Annotated[int, typer.Option(help="L-BFGS iterations at most", min=0)] = 30,
+    runs: Annotated[
+        int, typer.Option(help="initial states: 1 (nominal) or N dispersed ones", min=1)
+    ] = 1,
+    seed: Annotated[int, typer.Option(help="random seed of the dispersed initial states")] = 0,
+    models: Annotated[
+        str, typer.Option(help="models whose costs are summed: collinear, cartesian or both")
+    ] = "collinear,cartesian",
+    time_limit_s: Annotated[
+        float,
+        typer.Option("--time-limit-s", help="bound on the whole tune, s (default 19 min)"),
+    ] = 19 * 60.0,
+    set_: SetOption = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="overwrite the tuning results already in --out")
+    ] = False,
+) -> None:
+    """Tune the controller's gains by gradient through the closed loop (docs/tuning.md).
+
+    Minimises the documented cost (targets held from 0.75 x the default settle time, a small
+    theta at the end, charge effort, grid stability) over the named continuous settings, on the
+    reduced and the truth model at once, by L-BFGS with the exact forward-mode gradient; one
+    progress line per iteration. Writes DIR/tuned.toml (a complete scenario for `coulomb run`),
+    DIR/tuning.json and DIR/tuning.png.
+    """
+    from coulomb_formation.tuning.run import cli_tune
+
+    cli_tune(
+        scenario,
+        out,
+        params,
+        iterations,
+        runs,
+        seed,
+        models,
+        set_,
+        time_limit_s,
+        force=force,
+        echo=lambda line: typer.echo(line),
+    )
+
+
 @app.command("campaign-report")
 def campaign_report(
     store: Annotated[Path, typer.Argument(help="zarr store written by coulomb montecarlo")],

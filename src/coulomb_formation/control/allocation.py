@@ -118,13 +118,19 @@ _CHARGE_SQ = ((0, 1, 2), (0, 2, 1), (1, 2, 0))
 def _quadratic_roots(a, b, c):
     """Real roots of a x^2 + b x + c (NaN where none; the linear root when a = 0)."""
     disc = b**2 - 4 * a * c
-    sq = jnp.sqrt(jnp.where(disc >= 0, disc, jnp.nan))
+    real = disc >= 0
+    # NaN-free arithmetic (the NaN of "no real root" is put in by the last where), so that a
+    # reverse-mode gradient through an unused candidate is 0, not 0 * NaN (docs/tuning.md)
+    sq = jnp.sqrt(jnp.where(real, disc, 0.0))
     # the numerically stable pair: q = -(b + sign(b) sq) / 2, roots q / a and c / q
     q = -0.5 * (b + jnp.where(b >= 0, 1.0, -1.0) * sq)
     safe_a = jnp.where(a == 0, 1.0, a)
     safe_q = jnp.where(q == 0, 1.0, q)
-    r1 = jnp.where(a == 0, jnp.where(b == 0, jnp.nan, -c / jnp.where(b == 0, 1.0, b)), q / safe_a)
+    safe_b = jnp.where(b == 0, 1.0, b)
+    r1 = jnp.where(a == 0, jnp.where(b == 0, jnp.nan, -c / safe_b), q / safe_a)
     r2 = jnp.where(q == 0, jnp.nan, c / safe_q)
+    r1 = jnp.where(real | (a == 0), r1, jnp.nan)
+    r2 = jnp.where(real, r2, jnp.nan)
     return jnp.stack([r1, r2])
 
 
