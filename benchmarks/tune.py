@@ -21,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from coulomb_formation.simulate import simulate  # noqa: E402
+from coulomb_formation.simulation import simulate  # noqa: E402
 from keeping import HEADER, metrics, row  # noqa: E402
 
 from coulomb_formation.scenario import load_scenario  # noqa: E402

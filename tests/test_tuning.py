@@ -11,15 +11,21 @@ import numpy as np
 import pydantic
 import pytest
 
+from coulomb_formation.cli import app
 from coulomb_formation.control import register_controller
-from coulomb_formation.control.allocation import min_norm_products
+from coulomb_formation.control.allocation import allocate_charges, min_norm_products
+from coulomb_formation.control.formation_keeping import (
+    FLOOR_SMOOTHING,
+    FormationKeepingSettings,
+    size_exponent,
+)
 from coulomb_formation.integrators.fixed import fixed_grid, fixed_grid_solve
 from coulomb_formation.models.collinear import control_matrix, drift
 from coulomb_formation.scenario import ScenarioError, load_scenario, validate_scenario
 from coulomb_formation.simulation.assemble import assemble, output_times
 from coulomb_formation.tuning.cost import KeepingCost, TuningError, TuningProblem
 from coulomb_formation.tuning.grid import rk_solve, step_times
-from coulomb_formation.tuning.optimise import tune, tuned_scenario, write_outputs
+from coulomb_formation.tuning.optimise import _Objective, tune, tuned_scenario, write_outputs
 
 
 def test_rk_solve_matches_the_campaign_fixed_grid():
@@ -167,3 +173,127 @@ def test_tune_finds_the_closed_form_optimum_of_a_user_law(tmp_path):
 def test_tuned_scenario_rejects_a_gain_outside_the_settings_model():
     with pytest.raises(ScenarioError, match=r"controller.kd: Input should be greater than 0"):
         tuned_scenario(_pd_scenario(), {"kd": -1.0})
+
+
+# --- the command line -----------------------------------------------------------------------------
+
+
+@register_controller(
+    "test-length-pd-charges", LengthPDGains, "PD on the lengths, realizable charges", "charges"
+)
+def length_pd_charges(t, x, ctx):
+    """The same PD demand, as realizable charges within the limits (`allocate_charges`)."""
+    st = ctx.settings
+    a = -st["kp"] * (x[2:4] - ctx.target[2:]) - st["kd"] * x[6:8]
+    g = control_matrix(x, ctx.params)[2:]
+    return allocate_charges(g, a - drift(x, ctx.params)[2:], ctx.charge_limit_C).charges
+
+
+def _pd_toml(tmp_path):
+    """The PD scenario on realizable charges (the default cost weighs the charge effort, which
+    is NaN where products are not realizable), 2 h."""
+    data = tomllib.loads(_pd_scenario().to_toml())
+    data["controller"]["name"] = "test-length-pd-charges"
+    data["duration_h"] = 2.0
+    path = tmp_path / "pd.toml"
+    path.write_text(validate_scenario(data).to_toml())
+    return path
+
+
+def test_cli_tune_writes_a_scenario_that_loads(tmp_path, runner):
+    """``coulomb tune FILE --out DIR`` on a user's registered law (reduced model only): the
+    three outputs, written atomically (no temporary file left), a tuned.toml that
+    `load_scenario` accepts with the tuned gain, and an existing folder refused without --force."""
+    out = tmp_path / "tuned"
+    args = ["tune", str(_pd_toml(tmp_path)), "--out", str(out), "--params", "kd"]
+    args += ["--models", "collinear", "--iterations", "2"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "iter   0  cost" in result.output and "tuned scenario in" in result.output
+    assert sorted(p.name for p in out.iterdir()) == ["tuned.toml", "tuning.json", "tuning.png"]
+    info = json.loads((out / "tuning.json").read_text())
+    kd = info["final_gains"]["kd"]
+    assert kd != pytest.approx(3e-3, rel=1e-3) and info["final_cost"] < info["initial_cost"]
+    assert info["models"] == ["collinear"] and len(info["history"]) >= 2
+    tuned = load_scenario(str(out / "tuned.toml"))
+    assert tuned.controller_settings().kd == pytest.approx(kd, rel=1e-12)
+    assert tuned.controller_settings().kp == pytest.approx(1e-6, rel=1e-12)
+    again = runner.invoke(app, args)
+    assert again.exit_code == 2 and "already holds results" in again.output
+
+
+def test_cli_tune_bad_input_is_one_line_naming_the_key(tmp_path, runner):
+    pd = str(_pd_toml(tmp_path))
+    cases = [
+        (["--params", "kd,kq"], "params: 'kq' is not a continuous setting"),
+        (["--models", "collinear,hill"], "models: 'hill' is not one of"),
+        (["--set", "controller.kd=-1"], "controller.kd"),
+    ]
+    for extra, message in cases:
+        result = runner.invoke(app, ["tune", pd, "--out", str(tmp_path / "o"), *extra])
+        assert result.exit_code == 2, result.output
+        assert message in result.output and "Traceback" not in result.output
+        assert not (tmp_path / "o").exists()
+
+
+# --- the modulation floor of formation-keeping ----------------------------------------------------
+
+
+def test_modulation_floor_zero_is_the_law_without_it():
+    """modulation_floor = 0 (the default) gives phi = kappa_psi psi + kappa_theta F(A) sigma,
+    F = A^n / (A^n + A_off^n), sigma = theta theta' / (W A^2), bit for bit (docs/formation-
+    keeping.md: existing results do not move)."""
+    st = FormationKeepingSettings().model_dump()
+    assert st["modulation_floor"] == 0.0
+    w = 7.2921159e-5
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        th, ps = rng.normal(0, 0.02, 2)
+        thd = rng.normal(0, 0.02) * 2 * w
+        x = jnp.array([th, ps, 40.0, 30.0, thd, 0.0, 0.0, 0.0])
+        a2 = th**2 + (thd / (2 * w)) ** 2
+        n = st["fade_exponent"]
+        law = st["kappa_psi"] * ps + st["kappa_theta"] * (
+            th * thd / w * a2 ** (n / 2 - 1) / (a2 ** (n / 2) + st["amplitude_off"] ** n)
+        )
+        assert float(size_exponent(x, st, w)) == float(law)
+
+
+def test_modulation_floor_is_the_least_modulation_depth():
+    """Over one libration cycle theta = A cos u, theta' = -2 W A sin u (sigma = -sin 2u), the
+    peak of phi is kappa_theta (F + f (1 - F)): kappa_theta f far below A_off, kappa_theta
+    above."""
+    w = 7.2921159e-5
+    st = FormationKeepingSettings(modulation_floor=0.05, kappa_psi=0.0).model_dump()
+    u = np.linspace(0, np.pi, 2001)
+    phi = jax.vmap(lambda x: size_exponent(x, st, w))
+    for amp in (1e-4, 3e-3, 0.012, 0.05):
+        xs = np.zeros((u.size, 8))
+        xs[:, 0], xs[:, 4] = amp * np.cos(u), -2 * w * amp * np.sin(u)
+        f = amp**16 / (amp**16 + 0.012**16)
+        smooth = amp**2 / (amp**2 + (FLOOR_SMOOTHING * 0.012) ** 2)  # 0.986 at 1e-4 rad
+        peak = float(np.max(np.asarray(phi(jnp.asarray(xs)))))
+        assert peak == pytest.approx(0.3 * (f + 0.05 * (1 - f) * smooth), rel=1e-5)
+
+
+def test_bounded_gain_variables_stay_inside_and_have_the_right_slope():
+    """The optimiser's variables: log gains above a lower bound, the logistic between two
+    (modulation_floor in [0, 1]); dg/dz against central differences."""
+    fake = type("P", (), {})()
+    fake.keys = ["kappa_theta", "modulation_floor"]
+    fake.initial_gains = np.array([0.3, 0.05])
+    fake.lower, fake.upper = np.array([0.0, 0.0]), np.array([np.inf, 1.0])
+    obj = _Objective([fake])
+    np.testing.assert_allclose(obj.gains(np.zeros(2)), [0.3, 0.05], rtol=1e-15)
+    for z in ([-200.0, -200.0], [3.0, -7.0], [200.0, 200.0]):
+        g = obj.gains(np.array(z))
+        assert 0 <= g[1] <= 1 and g[0] >= 0
+    z = np.array([3.0, -7.0])
+    h = 1e-6
+    fd = (obj.gains(z + h) - obj.gains(z - h)) / (2 * h)
+    np.testing.assert_allclose(obj.dgains_dz(obj.gains(z)), fd, rtol=1e-7)
+    with pytest.raises(TuningError, match="'modulation_floor' starts at 0, on a bound"):
+        TuningProblem(
+            load_scenario("keeping", ["duration_h=1", "campaign.dt_s=17"]),
+            params=["modulation_floor"],
+        )

@@ -75,6 +75,13 @@ class FormationKeepingSettings(LengthLoopSettings):
     fade_exponent: float = pydantic.Field(
         default=16.0, ge=2, description="n: modulation ~ (A / A_off)^n below A_off"
     )
+    modulation_floor: float = pydantic.Field(
+        default=0.0,
+        ge=0,
+        le=1,
+        description="f: the out-of-plane modulation fades to f kappa_theta, not to 0 "
+        "(0: today's law)",
+    )
 
 
 def middle_offset_components(x, middle_offset):
@@ -155,20 +162,31 @@ def smc_realizable(t, x, ctx: ControlContext):
     return length_loop_charges(t, x, ctx, ctx.target[2:], zero)
 
 
+#: The floor term's sigma uses A^2 + (FLOOR_SMOOTHING A_off)^2 for A^2: bounded and smooth at
+#: A = 0 (sigma alone is 0/0 there), the same as sigma for A >> 1e-3 A_off.
+FLOOR_SMOOTHING = 1e-3
+
+
 def size_exponent(x, settings, mean_motion):
-    """phi(x) = kappa_psi psi + kappa_theta F(A) sigma, with L2_ref = L2_d e^phi.
+    """phi(x) = kappa_psi psi + kappa_theta F_f(A) sigma, with L2_ref = L2_d e^phi.
 
     sigma = theta theta' / (W A^2) in [-1, 1] oscillates as sin(4 W t + ...) for a libration of
-    amplitude A (A^2 = theta^2 + theta'^2 / (2 W)^2), and F(A) = A^n / (A^n + A_off^n) fades the
-    out-of-plane modulation below A_off (docs/formation-keeping.md).
+    amplitude A (A^2 = theta^2 + theta'^2 / (2 W)^2), and F_f(A) = F + f (1 - F),
+    F = A^n / (A^n + A_off^n), fades the out-of-plane modulation below A_off to the floor f
+    (``modulation_floor``; f = 0, the default, is the law without a floor, to the last bit:
+    docs/formation-keeping.md, "The modulation floor and the tuner").
     """
     theta, psi, theta_dot = x[0], x[1], x[4]
     w = mean_motion
     n = settings["fade_exponent"]
+    a_off = settings["amplitude_off"]
     amp_sq = theta**2 + (theta_dot / (2 * w)) ** 2
-    fade_den = amp_sq ** (n / 2) + settings["amplitude_off"] ** n
+    fade_den = amp_sq ** (n / 2) + a_off**n
     oscillation = theta * theta_dot / w * amp_sq ** (n / 2 - 1) / fade_den  # F(A) sigma
-    return settings["kappa_psi"] * psi + settings["kappa_theta"] * oscillation
+    # f (1 - F) sigma = f theta theta' / (W A^2) A_off^n / (A^n + A_off^n)
+    smooth_sq = amp_sq + (FLOOR_SMOOTHING * a_off) ** 2
+    floor = settings["modulation_floor"] * theta * theta_dot / w / smooth_sq * a_off**n / fade_den
+    return settings["kappa_psi"] * psi + settings["kappa_theta"] * (oscillation + floor)
 
 
 @register_controller(

@@ -74,9 +74,11 @@ class KeepingCost:
     """Weights and tolerances of the tuning cost (module docstring; docs/tuning.md).
 
     Tolerances are the keeping targets (0.02 rad, 0.01 rad, 0.5 m); ``settle_h`` the time from
-    which they must hold (0.75 x the default gains' 64 h); ``late_theta_rad`` the largest
-    libration amplitude wanted over the last ``late_h`` hours (2 % under the default gains'
-    max |theta| there, 9.8e-3 rad); ``power`` the
+    which they must hold (None: half the run, 48 h of `keeping`'s 96 = 0.75 x the default gains'
+    64 h), reached by a smooth step over ``ramp_h`` (None: 1/16 of the run, 6 h);
+    ``late_theta_rad`` the largest libration amplitude wanted over the last ``late_h`` hours
+    (None: 1/16 of the run, 6 h; 2 % under the default gains' max |theta| there, 9.8e-3 rad);
+    ``power`` the
     even exponent p of the worst-sample term, ``worst`` its weight (0: a plain quadratic cost);
     ``late`` the weight of the end-of-run theta term; ``effort`` the weight rho of the charge
     effort; ``stiffness`` the weight of the grid-stability penalty.
@@ -85,9 +87,9 @@ class KeepingCost:
     theta_tol_rad: float = 0.02
     psi_tol_rad: float = 0.01
     length_tol_m: float = 0.5
-    settle_h: float = 48.0
-    ramp_h: float = 6.0
-    late_h: float = 6.0
+    settle_h: float | None = None
+    ramp_h: float | None = None
+    late_h: float | None = None
     late_theta_rad: float = 9.6e-3
     power: int = 8
     worst: float = 1.0
@@ -132,6 +134,16 @@ def lower_bound(model: type[pydantic.BaseModel], key: str) -> float:
     return 0.0
 
 
+def upper_bound(model: type[pydantic.BaseModel], key: str) -> float:
+    """The pydantic upper bound (lt or le) of a settings field, inf if it has none."""
+    for meta in model.model_fields[key].metadata:
+        for attr in ("lt", "le"):
+            value = getattr(meta, attr, None)
+            if value is not None:
+                return float(value)
+    return float("inf")
+
+
 class TuningProblem:
     """The cost of ``scenario`` as a function of the controller gains ``params``, compiled once.
 
@@ -161,7 +173,17 @@ class TuningProblem:
         entry = get_controller(scenario.controller.name)
         self.settings_model = entry.settings_model
         known = tunable_keys(scenario)
-        self.keys = list(params) if params else known
+        settings = scenario.controller_settings().model_dump()
+        if params:
+            self.keys = list(params)
+        else:  # those inside their range (a setting on a bound, e.g. a floor of 0, stays off)
+            self.keys = [
+                k
+                for k in known
+                if lower_bound(self.settings_model, k)
+                < float(settings[k])
+                < upper_bound(self.settings_model, k)
+            ]
         for key in self.keys:
             if key not in known:
                 raise TuningError(
@@ -169,8 +191,17 @@ class TuningProblem:
                     f"{scenario.controller.name!r} (those are: {', '.join(known) or 'none'})"
                 )
         self.lower = np.array([lower_bound(self.settings_model, k) for k in self.keys])
-        settings = scenario.controller_settings().model_dump()
+        self.upper = np.array([upper_bound(self.settings_model, k) for k in self.keys])
         self.initial_gains = np.array([float(settings[k]) for k in self.keys])
+        for key, g, lo, hi in zip(
+            self.keys, self.initial_gains, self.lower, self.upper, strict=True
+        ):
+            if not lo < g < hi:
+                raise TuningError(
+                    f"params: {key!r} starts at {g:g}, on a bound of its range ({lo:g}, {hi:g}), "
+                    f"where the tuner's variables cannot move it: start inside, e.g. --set "
+                    f"controller.{key}=..."
+                )
         self.cartesian = scenario.formation.model == "cartesian"
         self.x0 = self._initial_states(runs, seed)
         plan = Plan(scenario.model_copy(update={"dispersions": {}}), batch_size=1)
@@ -225,13 +256,16 @@ class TuningProblem:
         trap = np.zeros_like(ts)
         trap[:-1] += dt / 2
         trap[1:] += dt / 2
-        w = np.asarray(_smoothstep((ts - (c.settle_h - c.ramp_h) * 3600.0) / (c.ramp_h * 3600.0)))
+        settle_s = 0.5 * t_end if c.settle_h is None else c.settle_h * 3600.0
+        ramp_s = t_end / 16 if c.ramp_h is None else c.ramp_h * 3600.0
+        late_s = t_end / 16 if c.late_h is None else c.late_h * 3600.0
+        w = np.asarray(_smoothstep((ts - (settle_s - ramp_s)) / ramp_s))
         if not (w * trap).sum() > 0:
             raise TuningError(
-                f"cost.settle_h = {c.settle_h} h is not within the run ({t_end / 3600:g} h)"
+                f"cost.settle_h = {settle_s / 3600:g} h is not within the run ({t_end / 3600:g} h)"
             )
         self._w_track = w * trap / (w * trap).sum()
-        late = ts >= t_end - c.late_h * 3600.0 - 1e-6
+        late = ts >= t_end - late_s - 1e-6
         self._w_late = np.where(late, trap, 0.0)
         self._w_late = self._w_late / self._w_late.sum()
         self._w_effort = trap / t_end

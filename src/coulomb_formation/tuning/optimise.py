@@ -3,10 +3,13 @@
 The variables are z_k = ln((g_k - g_lo,k) / (g0_k - g_lo,k)) / STEP_SCALE, with g0 the scenario's
 gains and g_lo the lower bound of the setting (its pydantic gt / ge, 0 if none): every gain stays
 above its bound (positive for the usual ones), and a unit step in z is a change of STEP_SCALE
-(5 %) in log gain, the size of optax's first L-BFGS step. The objective is ln(sum_m J_m) over
-the problems m (one per model: the reduced model and the truth model share one set of gains):
-the cost spans many decades between a formation that escapes and one that holds its targets, and
-the log keeps the line search's quadratic and cubic models meaningful across them.
+(5 %) in log gain, the size of optax's first L-BFGS step. A setting with an upper bound g_hi too
+(lt / le: ``modulation_floor`` in [0, 1]) takes the logistic g = g_lo + (g_hi - g_lo) /
+(1 + r e^(-STEP_SCALE z)), r = (g_hi - g0) / (g0 - g_lo), which stays inside both.
+The objective is ln(sum_m J_m) over the problems m (one per model: the reduced model and the
+truth model share one set of gains): the cost spans many decades between a formation that
+escapes and one that holds its targets, and the log keeps the line search's quadratic and cubic
+models meaningful across them.
 
 The cost and its gradient are compiled once per problem (`cost.TuningProblem`); the optimiser
 (`optax.lbfgs`) is jitted once, and reaches them through `jax.pure_callback` under a
@@ -80,6 +83,14 @@ class _Objective:
         self.keys = first.keys
         self.g0 = first.initial_gains
         self.lower = first.lower
+        self.upper = first.upper
+        self.bounded = np.isfinite(self.upper)
+        # logistic variables of the gains with an upper bound: g = lo + (hi - lo) / (1 + r e^-sz)
+        span = np.where(self.bounded, self.upper - self.lower, 1.0)
+        self._span = span
+        self._r0 = np.where(
+            self.bounded, (span - (self.g0 - self.lower)) / (self.g0 - self.lower), 1.0
+        )
         self.evaluations = 0
         self.last_costs: list[float] = []
         self.deadline = math.inf
@@ -93,7 +104,17 @@ class _Objective:
         return list(best[1])
 
     def gains(self, z) -> np.ndarray:
-        return self.lower + (self.g0 - self.lower) * np.exp(STEP_SCALE * np.asarray(z))
+        """g(z) (module docstring): lo + (g0 - lo) e^(s z), or the logistic between two bounds."""
+        sz = STEP_SCALE * np.asarray(z, dtype=float)
+        log_gain = self.lower + (self.g0 - self.lower) * np.exp(sz)
+        logistic = self.lower + self._span / (1.0 + self._r0 * np.exp(-sz))
+        return np.where(self.bounded, logistic, log_gain)
+
+    def dgains_dz(self, g) -> np.ndarray:
+        """dg/dz at the gains g = gains(z)."""
+        lo = self.lower
+        logistic = (g - lo) * (self.upper - g) / self._span
+        return STEP_SCALE * np.where(self.bounded, logistic, g - lo)
 
     def __call__(self, z) -> tuple[float, np.ndarray]:
         g = self.gains(z)
@@ -108,7 +129,7 @@ class _Objective:
         if not (math.isfinite(total) and total > 0):
             return math.inf, np.zeros_like(g)
         dj_dg = np.sum(grads, axis=0)
-        dz = dj_dg * (g - self.lower) * STEP_SCALE / total
+        dz = dj_dg * self.dgains_dz(g) / total
         if not np.all(np.isfinite(dz)):
             return math.inf, np.zeros_like(g)
         return math.log(total), dz

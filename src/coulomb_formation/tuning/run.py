@@ -46,10 +46,11 @@ def problems_for(
     law=None,
 ) -> list[TuningProblem]:
     """One `TuningProblem` per model of ``models``, the scenario otherwise as given."""
-    out = []
     for model in models:
         if model not in MODELS:
             raise TuningError(f"models: {model!r} is not one of {', '.join(MODELS)}")
+    out = []
+    for model in models:
         formation = scenario.formation.model_copy(update={"model": model})
         sc = scenario.model_copy(update={"formation": formation})
         out.append(
