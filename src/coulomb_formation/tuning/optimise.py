@@ -174,7 +174,9 @@ def tune(
     """Minimise ln(sum J) over the problems' gains by optax L-BFGS with a zoom line search.
 
     Stops after ``iterations`` accepted steps, when |grad| < ``grad_tol`` (in the optimiser's
-    variables), when a line search finds no decrease, or once ``time_limit_s`` is spent: from
+    variables), when a line search finds no decrease from fresh L-BFGS memory (after a failed
+    line search the memory is dropped once and the search repeated: where the cost is rough the
+    curvature pairs mislead), or once ``time_limit_s`` is spent: from
     then on every cost evaluation returns +inf at once, so the current line search ends without
     a step and the last accepted gains are the result. ``progress`` is called after each
     iteration. ``curv_rtol`` is the zoom line search's curvature tolerance: inf (default) makes
@@ -210,7 +212,8 @@ def tune(
     if progress:
         progress(history[-1])
     stopped = "iterations"
-    for k in range(1, iterations + 1):
+    k, fresh = 1, True
+    while k <= iterations:
         updates, state = update(
             jnp.asarray(grad), state, z, value=jnp.asarray(value), grad=jnp.asarray(grad)
         )
@@ -218,8 +221,16 @@ def tune(
         new_value = float(optax.tree.get(state, "value"))
         new_grad = np.asarray(optax.tree.get(state, "grad"))
         if not new_value < value:
-            stopped = "time limit" if objective.timed_out else "no decrease along the line"
-            break
+            if objective.timed_out:
+                stopped = "time limit"
+                break
+            if fresh:  # not even a steepest-descent step from fresh memory decreases the cost
+                stopped = "no decrease along the line"
+                break
+            # the curvature pairs may be misleading where the cost is rough: forget them once
+            state, fresh = opt.init(z), True
+            continue
+        fresh = False
         z, value, grad = z_new, new_value, new_grad
         history.append(_iteration(objective, k, value, grad, z, start))
         if progress:
@@ -230,6 +241,7 @@ def tune(
         if objective.timed_out or time.perf_counter() > objective.deadline:
             stopped = "time limit"
             break
+        k += 1
     best = history[-1]
     return TuneResult(
         keys=list(objective.keys),
