@@ -1,6 +1,6 @@
 """`coulomb tune keeping`, then the default and the tuned gains side by side on both models.
 
-    python benchmarks/tune.py [--out DIR] [--iterations N] [--runs N] [--seed S]
+    python benchmarks/tune.py [--out DIR] [--params K,...] [--iterations N] [--runs N] [--seed S]
                               [--tuned DIR/tuned.toml] [--set KEY=VALUE ...]
 
 Tunes the `keeping` scenario's formation-keeping gains on the reduced and the truth model at once
@@ -21,10 +21,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from coulomb_formation.simulation import simulate  # noqa: E402
 from keeping import HEADER, metrics, row  # noqa: E402
 
 from coulomb_formation.scenario import load_scenario  # noqa: E402
+from coulomb_formation.simulation import simulate  # noqa: E402
 from coulomb_formation.tuning.optimise import progress_line  # noqa: E402
 from coulomb_formation.tuning.run import run_tune  # noqa: E402
 
@@ -38,6 +38,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, default=Path("runs/tune-keeping"))
     ap.add_argument("--iterations", type=int, default=30)
+    ap.add_argument("--params", default=None, help="comma-separated keys (default: all gains)")
     ap.add_argument("--runs", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tuned", type=Path, default=None, help="skip the tune: use this tuned.toml")
@@ -50,6 +51,7 @@ def main() -> None:
         result = run_tune(
             base,
             args.out,
+            params=args.params.split(",") if args.params else None,
             iterations=args.iterations,
             runs=args.runs,
             seed=args.seed,
