@@ -123,6 +123,19 @@ def length_pd(t, x, ctx):
     return min_norm_products(control_matrix(x, ctx.params), v)
 
 
+#: The PD tests' cost: (1 / T) int e12^2 dt from t = 0 (the angles and the other terms off).
+PD_COST = KeepingCost(
+    theta_tol_rad=1e3,
+    psi_tol_rad=1e3,
+    length_tol_m=1.0,
+    settle_h=0.0,
+    ramp_h=1e-3,
+    worst=0.0,
+    late=0.0,
+    effort=0.0,
+)
+
+
 def _pd_scenario(kd=3e-3):
     return validate_scenario(
         {
@@ -140,17 +153,7 @@ def test_tune_finds_the_closed_form_optimum_of_a_user_law(tmp_path):
     """e'' + kd e' + kp e = 0 from e(0) = 1 m: int e^2 dt = (kd^2 + kp) / (2 kd kp), least at
     kd = sqrt(kp) (damping ratio 1/2). The tuner, through the user's registered law, finds it."""
     sc = _pd_scenario()
-    cost = KeepingCost(
-        theta_tol_rad=1e3,
-        psi_tol_rad=1e3,
-        length_tol_m=1.0,
-        settle_h=0.0,
-        ramp_h=1e-3,
-        worst=0.0,
-        late=0.0,
-        effort=0.0,
-    )
-    pb = TuningProblem(sc, params=["kd"], cost=cost)
+    pb = TuningProblem(sc, params=["kd"], cost=PD_COST)
     lines = []
     result = tune([pb], iterations=20, progress=lambda it: lines.append(it))
     kd = result.final_gains["kd"]
@@ -169,6 +172,17 @@ def test_tune_finds_the_closed_form_optimum_of_a_user_law(tmp_path):
     assert info["final_gains"]["kd"] == pytest.approx(kd)
     assert len(info["history"]) == len(result.history)
     assert (tmp_path / "tuning.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_public_cost_and_grad_of_a_user_law_is_the_closed_form_derivative():
+    """`coulomb_formation.cost_and_grad` through the user's registered PD law: J = int e^2 dt / T
+    = (kd^2 + kp) / (2 kd kp T), dJ/dkd = (1 / kp - 1 / kd^2) / (2 T), at kd = 3e-3."""
+    import coulomb_formation
+
+    value, grads = coulomb_formation.cost_and_grad(_pd_scenario(), ["kd"], cost=PD_COST)
+    kd, kp, duration = 3e-3, 1e-6, 12 * 3600.0
+    assert value == pytest.approx((kd**2 + kp) / (2 * kd * kp) / duration, rel=1e-3)
+    assert grads["kd"] == pytest.approx((1 / kp - 1 / kd**2) / (2 * duration), rel=1e-3)
 
 
 def test_tuned_scenario_rejects_a_gain_outside_the_settings_model():

@@ -1,8 +1,10 @@
 """Controller tuning by gradient through the closed loop (docs/tuning.md).
 
+>>> from coulomb_formation import load_scenario
 >>> from coulomb_formation.tuning import TuningProblem, tune
 >>> pb = TuningProblem(load_scenario("keeping"), params=["kappa_theta", "amplitude_off"])
->>> value, grad = pb.cost_and_grad(pb.initial_gains)
+>>> value, grad = pb.cost_and_grad(pb.initial_gains)     # J and dJ/dgains, compiled once
+>>> result = tune([pb], iterations=10)                   # L-BFGS (what `coulomb tune` runs)
 """
 
 from coulomb_formation.tuning.cost import (
