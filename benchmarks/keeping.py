@@ -47,6 +47,8 @@ def settle_time_h(ds):
 
 
 def peak_potential_V(sc, ds) -> float:
+    """The run's own peak ``potential`` with realistic actuation, else that of isolated spheres of
+    the formation's radius carrying the peak charge."""
     if "potential" in ds:
         return float(np.abs(ds.potential).max())
     q = np.stack([ds.q1, ds.q2, ds.q3])
@@ -57,12 +59,54 @@ def peak_potential_V(sc, ds) -> float:
     )
 
 
-def main(extra, only=""):
-    print(
-        f"{'variant':34s} {'|th|':>8s} {'|psi|':>8s} {'|dl12|':>8s} {'|dl23|':>8s} "
-        f"{'peak kV':>8s} {'ok':>4s} {'settled h':>9s} {'wall s':>7s} "
-        f"{'peak mA / limit':>15s}  mean W per craft"
+def metrics(sc, ds) -> dict:
+    """The keeping metrics of one run: last-6-h maxima, peak potential (kV), whether every
+    sample is realizable and within the potential limit (and the emitter current within its
+    limit), the settle time (h); with emitters the peak current (mA), its limit and the mean
+    power per craft (W)."""
+    last = ds.where(ds.time >= float(ds.time[-1]) - 6 * 3600, drop=True)
+    peak_v = peak_potential_V(sc, ds)
+    ok = bool(ds.realizable.all()) and peak_v <= sc.formation.max_potential_V * (1 + 1e-9)
+    out = {
+        "theta": float(abs(last.theta).max()),
+        "psi": float(abs(last.psi).max()),
+        "dl12": float(abs(last.l12 - 40).max()),
+        "dl23": float(abs(last.l23 - 30).max()),
+        "peak_kV": peak_v / 1e3,
+        "ok": ok,
+        "settled_h": settle_time_h(ds),
+    }
+    if "power" in ds:
+        act = actuation_summary(ds)
+        limit = min(act["max_current_A"])
+        out["peak_mA"] = max(act["peak_abs_emitter_current_A"]) * 1e3
+        out["limit_mA"] = limit * 1e3
+        out["mean_power_W"] = list(act["mean_power_W"])
+        out["ok"] = ok and out["peak_mA"] <= out["limit_mA"]
+    return out
+
+
+HEADER = (
+    f"{'variant':34s} {'|th|':>8s} {'|psi|':>8s} {'|dl12|':>8s} {'|dl23|':>8s} "
+    f"{'peak kV':>8s} {'ok':>4s} {'settled h':>9s} {'wall s':>7s} "
+    f"{'peak mA / limit':>15s}  mean W per craft"
+)
+
+
+def row(name, m, wall) -> str:
+    power = ""
+    if "peak_mA" in m:
+        current = f"{m['peak_mA']:.3f} / {m['limit_mA']:g}"
+        power = f"{current:>15s}  " + ", ".join(f"{p:.1f}" for p in m["mean_power_W"])
+    return (
+        f"{name:34s} {m['theta']:8.1e} {m['psi']:8.1e} {m['dl12']:8.2f} {m['dl23']:8.2f} "
+        f"{m['peak_kV']:8.2f} {'yes' if m['ok'] else 'NO':>4s} {m['settled_h']:9.1f} "
+        f"{wall:7.1f} {power}"
     )
+
+
+def main(extra, only=""):
+    print(HEADER)
     for name, (scenario, overrides) in VARIANTS.items():
         if only not in name:
             continue
@@ -73,24 +117,7 @@ def main(extra, only=""):
         except Exception as exc:  # report and go on: a variant may not be available
             print(f"{name:34s} failed: {exc}")
             continue
-        wall = time.perf_counter() - t0
-        last = ds.where(ds.time >= float(ds.time[-1]) - 6 * 3600, drop=True)
-        peak_v = peak_potential_V(sc, ds)
-        ok = bool(ds.realizable.all()) and peak_v <= sc.formation.max_potential_V * (1 + 1e-9)
-        power = ""
-        if "power" in ds:
-            act = actuation_summary(ds)
-            limit = min(act["max_current_A"])
-            ok = ok and max(act["peak_abs_emitter_current_A"]) <= limit
-            current = f"{max(act['peak_abs_emitter_current_A']) * 1e3:.3f} / {limit * 1e3:g}"
-            power = f"{current:>15s}  " + ", ".join(f"{p:.1f}" for p in act["mean_power_W"])
-        print(
-            f"{name:34s} {float(abs(last.theta).max()):8.1e} {float(abs(last.psi).max()):8.1e} "
-            f"{float(abs(last.l12 - 40).max()):8.2f} {float(abs(last.l23 - 30).max()):8.2f} "
-            f"{peak_v / 1e3:8.2f} {'yes' if ok else 'NO':>4s} {settle_time_h(ds):9.1f} "
-            f"{wall:7.1f} {power}",
-            flush=True,
-        )
+        print(row(name, metrics(sc, ds), time.perf_counter() - t0), flush=True)
 
 
 if __name__ == "__main__":
