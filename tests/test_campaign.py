@@ -62,8 +62,12 @@ def test_store_has_runs_times_variables_and_dispersed_keys(local_store, scenario
     for name in MODEL_VARS:
         assert ds[name].dims == ("run", "time"), name
     assert ds["theta"].attrs["units"] == "rad" and ds["Q12"].attrs["units"] == "C^2"
-    for key in ("initial.l12", "initial.theta", "status", "failure_reason", "solver_steps"):
+    for key in ("initial.l12", "initial.theta", "status", "failure_reason", "solver_steps",
+                "integrator", "resolved", "error_estimate"):  # fmt: skip
         assert ds[key].dims == ("run",)
+    # the paper's law on ETDRK4, every run within its guarantee (1e-6 rad / m): none re-solved
+    assert set(ds["integrator"].values) == {"etdrk4"} and not ds["resolved"].values.any()
+    assert np.all((ds["error_estimate"].values > 0) & (ds["error_estimate"].values <= 1))
     assert list(ds["batch_done"].values) == [1, 1, 1]  # 10 runs in batches of 4
     assert set(ds["status"].values) == {"ok"}
     assert np.all(ds["failure_reason"].values == "")
@@ -226,21 +230,46 @@ def test_truth_model_campaign_equals_single_truth_runs(tmp_path):
     assert offset <= 1e-6, offset  # m, like the positions (measured 4.2e-7)
 
 
-def test_exponential_integrator_flags_a_loop_it_does_not_fit(tmp_path):
-    """`keeping`'s law (charges at their limits, a moving reference) changes the closed-loop
-    Jacobian along the run: the first check after the start finds the explicit remainder stiff
-    (dt_s rho = 40 > 0.5), so the runs are failed with kind ``stiff`` and no numbers after it."""
-    sc = load_scenario(
-        "keeping",
-        ["duration_h=1.5", "output_dt_s=600", "campaign.integrator=exponential", *DISPERSIONS],
-    )
-    path = tmp_path / "stiff.zarr"
+def test_runs_the_fast_integrator_cannot_do_are_re_solved_and_labelled(tmp_path):
+    """`keeping`'s law (charges at their limits, a moving reference) on ETDRK4, forced: its
+    Jacobian leaves the frozen one, the step-doubling estimate exceeds the guarantee (1e-5 rad,
+    1e-3 m) on every run, and each run is re-solved by adaptive Dopri8, stored ok and labelled;
+    the stored runs equal `simulate` at rtol 1e-11 to the guarantee."""
+    from coulomb_formation.simulation import simulate
+
+    short = ["duration_h=1.5", "output_dt_s=600"]
+    sc = load_scenario("keeping", [*short, "campaign.integrator=exponential", *DISPERSIONS])
+    path = tmp_path / "flagged.zarr"
     run_campaign(sc, 2, path, seed=SEED, batch_size=2)
     ds = open_campaign(path).load()
-    assert list(ds.status.values) == ["failed"] * 2
-    assert all(r.startswith("stiff at t = 1200 s") for r in ds.failure_reason.values)
-    assert "campaign.integrator" in ds.failure_reason.values[0]
-    assert np.all(np.isnan(ds.theta.values[:, 2:])) and np.all(np.isfinite(ds.theta.values[:, :2]))
+    assert list(ds.status.values) == ["ok"] * 2
+    assert list(ds.integrator.values) == ["adaptive-dopri8"] * 2 and ds.resolved.values.all()
+    assert np.all(ds.error_estimate.values > 1)  # measured: ~430
+    l12, theta = float(ds["initial.l12"][1]), float(ds["initial.theta"][1])
+    single = simulate(load_scenario("keeping", short + [
+        f"initial.l12={l12!r}", f"initial.theta={theta!r}", "solver.method=dopri8",
+        "solver.rtol=1e-11", "solver.atol=1e-13"]))  # fmt: skip
+    for name, tol in (("theta", 1e-5), ("psi", 1e-5), ("l12", 1e-3), ("l23", 1e-3)):
+        assert np.max(np.abs(ds[name].values[1] - single[name].values)) <= tol, name
+
+
+def test_campaign_integrator_key_is_validated():
+    with pytest.raises(ScenarioError, match=r"campaign\.integrator"):
+        load_scenario("paper", ["campaign.integrator=rk4"])
+    with pytest.raises(ScenarioError, match=r"campaign\.error_length_m"):
+        load_scenario("paper", ["campaign.error_length_m=-1"])
+
+
+def test_auto_chooses_per_scenario():
+    from coulomb_formation.campaign.plan import choose_integrator
+
+    keeping = load_scenario("keeping")
+    assert keeping.campaign.integrator == "auto"
+    assert choose_integrator(load_scenario("paper")) == "exponential"
+    assert choose_integrator(keeping) == "fixed"  # formation-keeping: charges, limits
+    assert choose_integrator(load_scenario("keeping", ["formation.model=cartesian"])) == "fixed"
+    assert choose_integrator(load_scenario("paper", ["formation.model=cartesian"])) == "fixed"
+    assert choose_integrator(load_scenario("keeping", ["controller.sample_s=60"])) == "adaptive"
 
 
 def test_dispersed_model_parameters_reach_every_leaf():
@@ -337,6 +366,8 @@ def test_campaign_report_tables_and_figures(campaign_report_run, local_store):
                  "report.html"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name
     assert "Success rate" in (out / "summary.md").read_text()
+    assert f"Integrators: etdrk4 {RUNS} (0 re-solved" in (out / "summary.md").read_text()
+    assert f"integrators: etdrk4 {RUNS}, 0 re-solved" in " ".join(result.output.split())
     assert len((out / "runs.csv").read_text().splitlines()) == RUNS + 1
     # After 30 min the lengths are within 1 m but not 1 mm: success depends on the tolerance.
     _, per_run, strict = campaign_statistics(ds, length_tol_m=1e-3, angle_tol_rad=0.5)

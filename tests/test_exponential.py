@@ -10,12 +10,7 @@ import pytest
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from coulomb_formation.integrators.etdrk4 import (
-    etdrk4_solve,
-    expm,
-    phi_functions,
-    remainder_stiffness,
-)
+from coulomb_formation.integrators.etdrk4 import etdrk4_solve, expm, phi_functions
 
 
 @pytest.mark.parametrize("scale", [0.0, 1e-3, 1.0, 40.0, 400.0])
@@ -101,18 +96,3 @@ def test_order_on_a_stiff_nonlinear_problem():
     assert np.all(np.log2(np.array(stiff[:-1]) / np.array(stiff[1:])) > 2.4), stiff
     fine = [error(k) for k in (800, 1600)]
     assert np.log2(fine[0] / fine[1]) > 3.6, fine
-
-
-def test_remainder_stiffness_bounds_the_spectral_radius():
-    """Gelfand bound ||D^16||^(1/16) >= rho(D) (numpy's eigenvalues), and close to it, also for
-    rows in very different units (the campaign's 8x8 closed-loop Jacobians)."""
-    rng = np.random.default_rng(3)
-    for scale_rows in (False, True):
-        for _ in range(5):
-            d = rng.normal(size=(8, 8))
-            if scale_rows:
-                s = 10.0 ** rng.uniform(-3, 3, size=8)
-                d = (s[:, None] * d) / s[None, :]  # similar matrix: same eigenvalues
-            rho = np.max(np.abs(np.linalg.eigvals(d)))
-            bound = float(remainder_stiffness(jnp.asarray(d), jnp.zeros((8, 8))))
-            assert rho * (1 - 1e-12) <= bound <= 2.5 * rho, (rho, bound)

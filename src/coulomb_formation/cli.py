@@ -288,7 +288,11 @@ def campaign_report(
     rep = report(
         store, folder, radius_m=radius_m, length_tol_m=length_tol_m, angle_tol_rad=angle_tol_rad
     )
-    table = Table(title=f"{store}: {rep.n_ok} ok, {rep.n_failed} failed, {rep.n_pending} pending")
+    used = ", ".join(f"{k} {v}" for k, v in rep.integrators.items())
+    table = Table(
+        title=f"{store}: {rep.n_ok} ok, {rep.n_failed} failed, {rep.n_pending} pending"
+        + (f"; integrators: {used}, {rep.n_resolved} re-solved" if used else "")
+    )
     for col in ("statistic", "unit", "p5", "median", "p95", "max"):
         table.add_column(col, justify="left" if col in ("statistic", "unit") else "right")
     for name, unit, *values in rep.summary:

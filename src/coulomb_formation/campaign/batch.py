@@ -10,10 +10,12 @@ of (scenario, seed, batch size, batch index) that samples, solves and returns on
 of numpy arrays.
 
 On the fixed grid (``fixed``, ``exponential``) a run has no events: its faults are found at the
-output samples (non-finite, or outside the fault limits), and an exponential run whose hourly
-stiffness check fails is a fault ``stiff`` from the sample after the last good check (docs/
-errors.md). ``adaptive`` runs stop at their own faults (`simulation.solve`). Samples after a
-run's fault are NaN.
+output samples (non-finite, or outside the fault limits). Each fixed-grid run carries a global
+error estimate (`integrators.error_control`); a run whose estimate exceeds the scenario's
+guarantee (``campaign.error_angle_rad``, ``error_length_m``) at a kept sample, or that became
+non-finite, is re-solved by adaptive Dopri8 (`RESOLVE_METHOD`, rtol `RESOLVE_RTOL`) in this
+same call, and the `Batch` records which integrator produced each run. ``adaptive`` runs stop at
+their own faults (`simulation.solve`). Samples after a run's fault are NaN.
 """
 
 from __future__ import annotations
@@ -34,7 +36,6 @@ import numpy as np
 
 from coulomb_formation.campaign.plan import (
     FIXED_GRID,
-    STIFF_REMAINDER_LIMIT,
     Plan,
     flat_field,
     jacobian,
@@ -42,13 +43,20 @@ from coulomb_formation.campaign.plan import (
 )
 from coulomb_formation.campaign.sampling import sample
 from coulomb_formation.faults import FaultKind, fault_margins
-from coulomb_formation.integrators.etdrk4 import etdrk4_solve, remainder_stiffness
+from coulomb_formation.integrators.error_control import ACCEPT, error_measure
+from coulomb_formation.integrators.etdrk4 import etdrk4_guarded_solve
 from coulomb_formation.integrators.fixed import fixed_grid_solve, grid_steps
 from coulomb_formation.models.conversions import reduced_to_cartesian
-from coulomb_formation.scenario import Scenario, validate_scenario
+from coulomb_formation.scenario import Scenario, Solver, validate_scenario
 from coulomb_formation.simulation import Outputs, integrate
 
 STATUS_OK, STATUS_FAILED, STATUS_PENDING = "ok", "failed", "pending"
+
+#: The safe integrator of the runs a fast one cannot do to the guarantee: diffrax Dopri8 with PID
+#: step control at this rtol (atol 1e-2 of it), the scenario's events and step limits.
+RESOLVE_METHOD, RESOLVE_RTOL = "dopri8", 1e-10
+#: Runs re-solved per compiled call (a fixed size, so that one compilation serves a campaign).
+RESOLVE_BATCH = 8
 
 
 class BatchSolution(NamedTuple):
@@ -57,7 +65,9 @@ class BatchSolution(NamedTuple):
     states: the model's states at the output times ((B, T, 8) reduced, (B, T, 3, 6) truth
     model), NaN after a run's fault; outputs: the loops' `Outputs` there (``realizable`` false
     after the fault); result: diffrax result code (0 on the fixed grid); steps: integrator
-    steps; t_end: the run's end time, s; status: its `FaultKind` code (0 = completed).
+    steps; t_end: the run's end time, s; status: its `FaultKind` code (0 = completed); error:
+    the largest global error estimate over the kept samples in units of the guarantee (NaN for
+    an adaptive run); trusted: whether the run stands (else it is re-solved).
     """
 
     states: Any
@@ -66,6 +76,8 @@ class BatchSolution(NamedTuple):
     steps: Any
     t_end: Any
     status: Any
+    error: Any
+    trusted: Any
 
 
 class Batch(NamedTuple):
@@ -73,7 +85,9 @@ class Batch(NamedTuple):
 
     runs: (B,) run indices; values: {dispersed key: (B,) values}; solution: the
     `BatchSolution` (numpy); status: (B,) "ok" or "failed"; failure_reason: (B,) "" or
-    ``KIND at t = T s`` (docs/errors.md).
+    ``KIND at t = T s`` (docs/errors.md); integrator: (B,) the integrator that produced each
+    run (`Plan.label`, or "adaptive-dopri8" for a re-solved run); resolved: (B,) True where the
+    fast integrator's run was replaced by the safe one.
     """
 
     runs: np.ndarray
@@ -81,6 +95,8 @@ class Batch(NamedTuple):
     solution: BatchSolution
     status: np.ndarray
     failure_reason: np.ndarray
+    integrator: np.ndarray
+    resolved: np.ndarray
 
 
 def _finite(ys):
@@ -89,23 +105,12 @@ def _finite(ys):
 
 
 def _exponential_solve(plan: Plan, loop, y0, ts):
-    """ETDRK4 states at ts, and the first sample after the last good check if an hourly check
-    (after ``start_s``) finds dt_s rho(dF/dx - L) > `STIFF_REMAINDER_LIMIT` (len(ts) if none):
-    the explicit part is stiff there and the states from then on are not trusted
-    (`integrators.etdrk4.remainder_stiffness`)."""
+    """ETDRK4 states at ts and their global error estimate (`etdrk4_guarded_solve`), L the
+    closed-loop Jacobian at the target at rest."""
     field, rest = flat_field(loop, y0.shape), rest_state(loop, cartesian=plan.cartesian)
     lin = jacobian(field, 0.0, rest.ravel())
-    ys = etdrk4_solve(field, lin, y0.ravel(), ts, plan.segments).reshape(-1, *y0.shape)
-    if not plan.stiffness_checks:
-        return ys, jnp.asarray(ts.shape[0])
-    checks = jnp.asarray(plan.stiffness_checks)
-    rho = jax.vmap(lambda t, y: remainder_stiffness(jacobian(field, t, y), lin))(
-        ts[checks], ys[checks].reshape(len(plan.stiffness_checks), -1)
-    )
-    bad = ~(float(plan.dt_s or 0.0) * rho <= STIFF_REMAINDER_LIMIT)  # NaN counts as bad
-    j = jnp.argmax(bad)
-    since = jnp.where(j > 0, checks[jnp.maximum(j - 1, 0)] + 1, checks[0])  # last good check
-    return ys, jnp.where(jnp.any(bad), since, ts.shape[0])
+    ys, eps = etdrk4_guarded_solve(field, lin, y0.ravel(), ts, plan.segments)
+    return ys.reshape(-1, *y0.shape), eps.reshape(-1, *y0.shape)
 
 
 def _first_failure(loop, ts, ys):
@@ -124,11 +129,14 @@ def _first_failure(loop, ts, ys):
     return first, jnp.where(jnp.any(bad), kind_at, FaultKind.COMPLETED).astype(jnp.int32)
 
 
-def _make_batch_fn(plan: Plan) -> BatchProgram:
+def _make_batch_fn(plan: Plan, solver: Solver | None = None) -> BatchProgram:
+    """The batch program of ``plan``; with ``solver``, that of the adaptive integrator with
+    these settings (the re-solve of flagged runs)."""
     ts = jnp.asarray(plan.ts)
-    method = plan.scenario.campaign.method
+    cfg = plan.scenario.campaign
     static, treedef = plan.static, plan.treedef
-    solver, sample_s = plan.scenario.solver, plan.scenario.controller.sample_s
+    integrator = "adaptive" if solver is not None else plan.integrator
+    solver, sample_s = solver or plan.scenario.solver, plan.scenario.controller.sample_s
 
     # Only the dispersed leaves vary across a batch; the others are closed over as constants so
     # that XLA folds them (vacuum Debye factors, k_c / m, gains...): measured 1.6x faster batches.
@@ -141,28 +149,31 @@ def _make_batch_fn(plan: Plan) -> BatchProgram:
             leaves[i] = value
         loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(treedef, leaves), static)
         y0 = reduced_to_cartesian(x0) if plan.cartesian else x0
-        if plan.integrator in FIXED_GRID:
-            if plan.integrator == "exponential":
-                ys, stiff_at = _exponential_solve(plan, loop, y0, ts)
+        if integrator in FIXED_GRID:
+            if integrator == "exponential":
+                ys, eps = _exponential_solve(plan, loop, y0, plan.ts)
             else:
-                ys = fixed_grid_solve(loop, y0, ts, plan.segments, method)
+                ys, eps = fixed_grid_solve(loop, y0, ts, plan.segments, cfg.method)
             code = jnp.asarray(0)
             steps = jnp.asarray(grid_steps(plan.segments))
             first, kind = _first_failure(loop, ts, ys)
-            if plan.integrator == "exponential":
-                stiff = stiff_at < first
-                first = jnp.minimum(first, stiff_at)
-                kind = jnp.where(stiff, FaultKind.STIFF, kind).astype(jnp.int32)
             t_end = ts[jnp.minimum(first, ts.shape[0] - 1)]
+            measure = error_measure(
+                ys, eps, cfg.error_angle_rad, cfg.error_length_m, cartesian=plan.cartesian
+            )
+            kept = jnp.arange(ts.shape[0]) < jnp.maximum(first, 1)  # the samples stored
+            error = jnp.max(jnp.where(kept, measure, 0.0))
+            trusted = (error <= ACCEPT[integrator]) & (kind != FaultKind.NONFINITE)
         else:  # the events of `solve` stop each run at its own fault (docs/errors.md)
             out = integrate(loop, y0, ts, solver, sample_s)
             ys, code, steps, kind, t_end = out.ys, out.result, out.steps, out.status, out.t_end
             first = jnp.sum(_finite(ys))
+            error, trusted = jnp.asarray(jnp.nan), jnp.asarray(True)
         valid = jnp.arange(ts.shape[0]) < first
         ys = jnp.where(valid.reshape(-1, *[1] * (ys.ndim - 1)), ys, jnp.nan)
         outputs = loop.outputs(ts, ys)
         outputs = outputs._replace(realizable=outputs.realizable & valid)
-        return BatchSolution(ys, outputs, code, steps, t_end, kind)
+        return BatchSolution(ys, outputs, code, steps, t_end, kind, error, trusted)
 
     return BatchProgram(jax.jit(jax.vmap(one)))
 
@@ -234,6 +245,40 @@ def _cached_plan(scenario_toml: str, batch_size: int) -> tuple[Plan, BatchProgra
     return plan, _make_batch_fn(plan)
 
 
+def resolve_solver(solver: Solver) -> Solver:
+    """The scenario's [solver] as the re-solve uses it: `RESOLVE_METHOD` at rtol at most
+    `RESOLVE_RTOL` and atol at most 1e-2 of that."""
+    rtol = min(solver.rtol, RESOLVE_RTOL)
+    return solver.model_copy(
+        update={"method": RESOLVE_METHOD, "rtol": rtol, "atol": min(solver.atol, 1e-2 * rtol)}
+    )
+
+
+@functools.lru_cache(maxsize=4)
+def _resolve_program(scenario_toml: str, batch_size: int) -> BatchProgram:
+    plan, _ = _cached_plan(scenario_toml, batch_size)
+    return _make_batch_fn(plan, resolve_solver(plan.scenario.solver))
+
+
+def _resolve(plan: Plan, table: np.ndarray, flagged: np.ndarray, sol: BatchSolution):
+    """``sol`` with the rows ``flagged`` replaced by the safe adaptive integrator's runs of the
+    same dispersed values (rows of ``table``), `RESOLVE_BATCH` at a time (the last chunk padded
+    with copies of its last row)."""
+    with _PLANS:
+        program = _resolve_program(plan.scenario.to_toml(), plan.batch_size)
+    out = jax.tree_util.tree_map(np.array, sol)  # writable copies
+    for start in range(0, flagged.size, RESOLVE_BATCH):
+        rows = flagged[start : start + RESOLVE_BATCH]
+        padded = np.concatenate([rows, np.repeat(rows[-1:], RESOLVE_BATCH - rows.size)])
+        again = program(plan.dispersed_inputs(table[padded]))
+
+        def put(dst, src, rows=rows):
+            dst[rows] = np.asarray(src)[: rows.size]
+
+        jax.tree_util.tree_map(put, out, again)
+    return out
+
+
 def plan_for(scenario: Scenario, batch_size: int | None = None) -> tuple[Plan, BatchProgram]:
     """The campaign plan and its batch program (cached per scenario and batch size)."""
     return _cached(scenario.to_toml(), int(batch_size or scenario.campaign.batch_size))
@@ -245,10 +290,6 @@ def failure_reason(kind: int, t_end: float, code: int) -> str:
     if kind == FaultKind.COMPLETED:
         return ""
     text = f"{FaultKind(kind).label} at t = {t_end:g} s"
-    if kind == FaultKind.STIFF:
-        text += (
-            ' (the exponential integrator does not fit this loop: campaign.integrator = "fixed")'
-        )
     if kind in (FaultKind.MAX_STEPS, FaultKind.DT_MIN, FaultKind.SOLVER_ERROR):
         text += f" (solver: {diffrax.RESULTS._index_to_message[code].splitlines()[0]})"  # type: ignore[attr-defined]
     return text
@@ -266,16 +307,26 @@ def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) ->
         np.stack([values[k] for k in plan.keys], axis=1) if plan.keys else np.zeros((len(runs), 0))
     )
     solution: BatchSolution = program(plan.dispersed_inputs(table))
+    labels = np.full(len(runs), plan.label, dtype=object)
+    flagged = np.flatnonzero(~np.asarray(solution.trusted))
+    if flagged.size:
+        error = np.asarray(solution.error)  # the fast integrator's, kept for the store
+        solution = _resolve(plan, table, flagged, solution)._replace(error=error)
+        labels[flagged] = f"adaptive-{RESOLVE_METHOD}"
     solution = solution._replace(steps=np.asarray(solution.steps, dtype=np.int64))
     failed = np.asarray(solution.status) != FaultKind.COMPLETED
     reasons = [
         failure_reason(int(kd), float(t), int(c))
         for kd, t, c in zip(solution.status, solution.t_end, solution.result, strict=True)
     ]
+    resolved = np.zeros(len(runs), dtype=bool)
+    resolved[flagged] = True
     return Batch(
         runs=runs,
         values=values,
         solution=solution,
         status=np.where(failed, STATUS_FAILED, STATUS_OK).astype(object),
         failure_reason=np.asarray(reasons, dtype=object),
+        integrator=labels,
+        resolved=resolved,
     )

@@ -43,15 +43,30 @@ FIXED_GRID = ("fixed", "exponential")
 
 #: Default steps (s) of the fixed-grid integrators during and after the start (chosen by
 #: benchmarks/montecarlo.py --solvers: final-state errors ~1e-9 rad against the 1e-6 required).
-EXPONENTIAL_START_DT_S, EXPONENTIAL_DT_S = 2.0, 300.0
+EXPONENTIAL_START_DT_S, EXPONENTIAL_DT_S = 1.0, 300.0
 FIXED_START_DT_S = 1.0
-
-#: Largest dt_s rho(dF/dx - L) accepted along an exponential run (measured: 0.005 for the paper
-#: scenario, 40 for `keeping`, whose charge limits and moving reference change the Jacobian).
-STIFF_REMAINDER_LIMIT = 0.5
 
 #: Fraction of the explicit stability limit used by the default fixed step.
 STABILITY_SAFETY = 0.9
+
+
+def choose_integrator(scenario: Scenario) -> str:
+    """The integrator of ``campaign.integrator = "auto"``: "adaptive" for a sampled controller
+    (the fixed grid integrates the continuous law); "exponential" (ETDRK4) for the reduced model
+    under a law returning charge products (the paper's: inside the boundary layer its closed-loop
+    Jacobian stays that at the target, which ETDRK4 integrates exactly); "fixed" (Bosh3 at its
+    stability limit) otherwise: laws whose Jacobian moves (charge limits, moving references:
+    formation-keeping, smc-realizable) and the truth model, where it was the fastest guarded
+    integrator measured (benchmarks/keeping_campaign.py). A wrong choice costs time, not
+    accuracy: the runs the fast integrator cannot do to the guarantee are re-solved (`batch`)."""
+    from coulomb_formation.control import get_controller
+
+    if scenario.controller.sample_s:
+        return "adaptive"
+    products = get_controller(scenario.controller.name).output == "products"
+    if products and scenario.formation.model == "collinear":
+        return "exponential"
+    return "fixed"
 
 
 def with_value(scenario: Scenario, key: str, value: float) -> Scenario:
@@ -103,16 +118,19 @@ class Plan:
         self.leaves, self.treedef, self.static = _partition(nominal)
         self.targets = [self._locate(key) for key in self.keys]
         cfg = scenario.campaign
-        self.integrator = cfg.integrator
+        self.integrator = (
+            choose_integrator(scenario) if cfg.integrator == "auto" else cfg.integrator
+        )
         self.dt_s: float | None = None
         self.segments: tuple[Segment, ...] = ()
-        if cfg.integrator in FIXED_GRID:
+        if self.integrator in FIXED_GRID:
             if scenario.controller.sample_s:
                 raise ScenarioError(
                     "controller.sample_s: a sampled controller needs campaign.integrator = "
                     '"adaptive" (the fixed grid integrates the continuous law)'
                 )
-            exponential = cfg.integrator == "exponential"
+            exponential = self.integrator == "exponential"
+
             if cfg.dt_s is not None:
                 self.dt_s = cfg.dt_s
             elif exponential:
@@ -123,13 +141,6 @@ class Plan:
                 EXPONENTIAL_START_DT_S if exponential else FIXED_START_DT_S
             )
             self.segments = fixed_grid(self.ts, cfg.start_s, start_dt, self.dt_s)
-        #: Output samples where the exponential integrator's assumption is checked: about one
-        #: per hour after the start (`batch`).
-        self.stiffness_checks: tuple[int, ...] = ()
-        if cfg.integrator == "exponential":
-            after = np.flatnonzero(self.ts >= cfg.start_s)
-            every = max(1, round(3600.0 / scenario.output_dt_s))
-            self.stiffness_checks = tuple(int(i) for i in after[::every])
 
     def _locate(self, key: str) -> list[LeafTarget]:
         nominal = float(self.scenario.value(key))
@@ -217,6 +228,16 @@ class Plan:
                 flat = out[t.leaf].reshape(b, -1)
                 flat[:, list(t.positions)] = values[:, k : k + 1]
         return out
+
+    @property
+    def label(self) -> str:
+        """The name the store gives the runs of this plan's integrator: "etdrk4", the fixed
+        grid's method ("bosh3", ...), or "adaptive-" and the [solver] method."""
+        if self.integrator == "exponential":
+            return "etdrk4"
+        if self.integrator == "fixed":
+            return self.scenario.campaign.method
+        return f"adaptive-{self.scenario.solver.method}"
 
     def fingerprint(self) -> dict[str, Any]:
         """What a resumed campaign must match."""

@@ -2,7 +2,8 @@
 
 Dimensions ``run`` and ``time``; the variables of a single run's result.nc with a leading
 ``run`` axis (`simulation.to_dataset`), one ``(run,)`` variable per dispersed key named by its
-dotted path, ``status`` ("ok", "failed", "pending"), ``failure_reason`` and ``solver_steps``;
+dotted path, ``status`` ("ok", "failed", "pending"), ``failure_reason``, ``solver_steps``,
+``integrator`` (which produced the run), ``resolved`` and ``error_estimate`` (`batch`);
 the attributes hold the seed, the number of runs and the `Plan.fingerprint` (the scenario's
 TOML, batch size, integrator, step). `create_store` writes the metadata and fill values;
 `write_batch` writes one batch's region and then its ``batch_done`` flag, so a resumed campaign
@@ -59,6 +60,25 @@ def batch_dataset(plan: Plan, res: Batch, n_runs: int) -> xr.Dataset:
     )
     ds["failure_reason"] = ("run", res.failure_reason[keep].astype(object))
     ds["solver_steps"] = ("run", sol.steps[keep])
+    ds["integrator"] = (
+        "run",
+        res.integrator[keep].astype(object),
+        {"long_name": "the integrator that produced the run (adaptive-dopri8: re-solved)"},
+    )
+    ds["resolved"] = (
+        "run",
+        res.resolved[keep],
+        {"long_name": "the fast integrator's run was re-solved (its error estimate too large)"},
+    )
+    ds["error_estimate"] = (
+        "run",
+        np.asarray(sol.error, dtype=float)[keep],
+        {
+            "long_name": "the fast integrator's largest global error estimate over the stored "
+            "samples, in units of campaign.error_angle_rad / error_length_m (NaN: adaptive)",
+            "units": "1",
+        },
+    )
     return ds.assign_coords(run=("run", res.runs[keep]))
 
 
@@ -80,9 +100,13 @@ def _prototype(plan: Plan) -> Batch:
     return Batch(
         runs=np.arange(1),
         values={k: np.zeros(1) for k in plan.keys},
-        solution=BatchSolution(states, outputs, one, np.zeros(1, dtype=np.int64), one, one),
+        solution=BatchSolution(
+            states, outputs, one, np.zeros(1, dtype=np.int64), one, one, one, np.ones(1, bool)
+        ),
         status=np.array([STATUS_PENDING], dtype=object),
         failure_reason=np.array([""], dtype=object),
+        integrator=np.array([""], dtype=object),
+        resolved=np.zeros(1, dtype=bool),
     )
 
 

@@ -24,10 +24,13 @@ sliding gain c). The phi functions come from one matrix exponential of an augmen
 The scheme is exact when N is constant; it is fourth order for smooth N. Its stability needs
 N's Jacobian dF/dx - L to be small against 1/h: true inside the boundary layer; outside it (the
 initial transient, where the law saturates) the campaign takes small steps (`start_dt_s`).
-`remainder_stiffness` bounds rho(dF/dx - L) so that a campaign can check this along each run: a
-law whose Jacobian changes along the trajectory (charges at their limits, a moving reference)
-breaks it, and ETDRK4 then gives wrong numbers without any sign of trouble (measured on the
-`keeping` scenario: 9 m errors at 300 s steps).
+Where dF/dx moves away from L (charges at their limits, a moving reference, the saturated
+start) the step can be wrong without any sign of trouble (measured on `keeping`: 9 m errors at
+300 s steps), so a campaign runs `etdrk4_guarded_solve`: every pair of steps is checked by step
+doubling, and a global error estimate is carried along the run (docs/physics.md#error-estimates).
+A bound of rho(dF/dx - L) is no such check: the first rows of both are "position rate =
+velocity", so dF/dx - L is block lower triangular and a change of the position stiffness da/dq
+alone leaves it nilpotent (spectral radius 0, tests/test_error_control.py).
 """
 
 from __future__ import annotations
@@ -131,14 +134,91 @@ def etdrk4_solve(field, lin, x0, ts, segments: tuple[Segment, ...]):
     return jnp.concatenate([x0[None], ys])
 
 
-def remainder_stiffness(jacobian: jax.Array, lin: jax.Array, squarings: int = 4) -> jax.Array:
-    """An upper bound of the spectral radius of D = dF/dx - L, the Jacobian of the part that
-    ETDRK4 integrates explicitly (Gelfand: rho(D) <= ||D^k||^(1/k) for every k and norm, equal in
-    the limit k -> inf). With k = 2^squarings = 16 the 1-norm's overestimate from rows in
-    different units shrinks to its 16th root (a factor 1.6 for a norm 1 700 times rho)."""
-    d = jacobian - lin
-    scale = jnp.max(jnp.sum(jnp.abs(d), axis=0))
-    m = d / jnp.where(scale > 0, scale, 1.0)
-    for _ in range(squarings):
-        m = m @ m
-    return scale * jnp.max(jnp.sum(jnp.abs(m), axis=0)) ** (0.5**squarings)
+def doubling_schedule(ts: np.ndarray, segments: tuple[Segment, ...]):
+    """The grid of ``segments`` as pairs of equal steps for `etdrk4_guarded_solve`.
+
+    Returns (t0 (P,) pair start times, s; h (P,) the step of each pair, s; at (len(ts),) the
+    index into the flattened (P, 2) step ends of each output time, ts[0] -> -1). Consecutive
+    steps of a segment are paired; a segment with an odd number of steps ends with its last
+    step cut into a pair of half steps."""
+    ts = np.asarray(ts, dtype=float)
+    starts: list[float] = []
+    steps: list[float] = []
+    at = np.full(len(ts), -1)
+    ends = 0  # step ends so far
+    for first, n, k in segments:
+        h = (ts[first + 1] - ts[first]) / k
+        t = [ts[first + i] + j * h for i in range(n) for j in range(k)]  # step starts
+        total = n * k
+        for p in range(0, total - 1, 2):
+            starts.append(t[p])
+            steps.append(h)
+        if total % 2:
+            starts.append(t[-1])
+            steps.append(h / 2)
+        # output first + i + 1 ends step (i + 1) k - 1 of the segment, counted in halves
+        for i in range(n):
+            last = (i + 1) * k - 1
+            at[first + i + 1] = ends + (last if last < total - 1 or total % 2 == 0 else last + 1)
+        ends += total + (total % 2)
+    return np.asarray(starts), np.asarray(steps), at
+
+
+def etdrk4_guarded_solve(field, lin, x0, ts, segments: tuple[Segment, ...]):
+    """ETDRK4 on the grid of `etdrk4_solve`, each pair of steps checked by step doubling, with a
+    global error estimate carried along the run (docs/physics.md#error-estimates).
+
+    Steps go in pairs of equal steps h (`doubling_schedule`); each pair is compared with one
+    step of 2h from the same state, err = x_hh - x_2h. That bounds the pair's own error e_hh
+    whenever halving the step at least halves the error (e_hh <= e_2h / 2 gives
+    |x_hh - x_2h| >= e_2h - e_hh >= e_hh), whatever the order: ETDRK4's falls from 4 towards 2
+    where the remainder N is stiff (Hochbruck & Ostermann 2005, SIAM J. Numer. Anal. 43,
+    1069-1090), so the Richardson factor 1 / (2^p - 1) is not used. The estimate sees any part of
+    dF/dx - L that makes a step wrong, the position stiffness da/dq included, at every pair.
+    The local estimates are propagated to a global one by the exponential Euler step of the
+    variational equation, eps+ = e^{2hL} eps + 2h phi1(2hL) (dN/dx eps) + err, eps_0 = 0 (one
+    Jacobian-vector product per pair; Hairer, Norsett & Wanner I, Sec. II.3, Eq. 3.4: the
+    global error is the sum of the local errors carried by the flow's linearisation).
+
+    Every pair's local error enters eps, so an excursion between two outputs shows at the next.
+    Returns (ys (len(ts), n) at ts, eps (len(ts), n): the estimate at each output, that of the
+    pair ending at or after it)."""
+    ts_np = np.asarray(ts, dtype=float)
+    t0s, hs, at = doubling_schedule(ts_np, segments)
+    unique, cls = np.unique(hs, return_inverse=True)
+    fine = jax.vmap(etdrk4_coefficients, in_axes=(None, 0))(lin, jnp.asarray(unique))
+    coarse = jax.vmap(etdrk4_coefficients, in_axes=(None, 0))(lin, jnp.asarray(2 * unique))
+    h_phi1 = jax.vmap(lambda h: h * phi_functions(h * lin, order=1)[1])(jnp.asarray(2 * unique))
+
+    def nonlinear(s, y):
+        return field(s, y) - lin @ y
+
+    def stages(c, t, h, u, nu):
+        e, e2, q, f1, f2, f3 = c
+        a = e2 @ u + q @ nu
+        na = nonlinear(t + 0.5 * h, a)
+        b = e2 @ u + q @ na
+        nb = nonlinear(t + 0.5 * h, b)
+        cc = e2 @ a + q @ (2 * nb - nu)
+        return e @ u + f1 @ nu + f2 @ (na + nb) + f3 @ nonlinear(t + h, cc)
+
+    def pair(carry, inputs):
+        u, nu, eps = carry
+        t, c = inputs
+        h = jnp.asarray(unique)[c]
+        cf = tuple(m[c] for m in fine)
+        u1 = stages(cf, t, h, u, nu)
+        u2 = stages(cf, t + h, h, u1, nonlinear(t + h, u1))
+        err = u2 - stages(tuple(m[c] for m in coarse), t, 2 * h, u, nu)
+        _, d_eps = jax.jvp(lambda y: nonlinear(t, y), (u,), (eps,))
+        eps = coarse[0][c] @ eps + h_phi1[c] @ d_eps + err
+        return (u2, nonlinear(t + 2 * h, u2), eps), (jnp.stack([u1, u2]), eps)
+
+    x0 = jnp.asarray(x0)
+    init = (x0, nonlinear(ts_np[0], x0), jnp.zeros_like(x0))
+    _, (ends, eps) = jax.lax.scan(pair, init, (jnp.asarray(t0s), jnp.asarray(cls)))
+    flat = ends.reshape(-1, x0.shape[0])
+    idx = jnp.asarray(np.maximum(at, 0))
+    ys = jnp.where(jnp.asarray(at)[:, None] >= 0, flat[idx], x0[None])
+    eps_out = jnp.where(jnp.asarray(at)[:, None] >= 0, eps[idx // 2], 0.0)
+    return ys, eps_out

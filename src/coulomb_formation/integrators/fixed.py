@@ -78,14 +78,27 @@ def grid_steps(segments: tuple[Segment, ...]) -> int:
 
 
 def fixed_grid_solve(field, x0, ts, segments: tuple[Segment, ...], method: str):
-    """States at ``ts`` of x' = field(t, x) from x0, by explicit steps of diffrax's ``method``
-    (a `FIXED_METHODS` name) on the grid of ``segments``."""
+    """States at ``ts`` of x' = field(t, x, args) from x0, by explicit steps of diffrax's
+    ``method`` (a `FIXED_METHODS` name) on the grid of ``segments``; and a global error estimate
+    at ts (docs/physics.md#error-estimates): within each output interval the moduli of the steps'
+    embedded error estimates are summed, s_i = sum_k |le_k|, and the estimate is carried across
+    intervals by the linearised flow, eps_{i+1} = expm(dT (J_i + J_{i+1}) / 2) eps_i + s_i, J_i
+    the field's Jacobian at the sample t_i (the first-order Magnus approximation of the
+    variational equation's flow over the interval dT; one Jacobian per output sample)."""
+    from coulomb_formation.integrators.etdrk4 import expm
+
     solver = FIXED_METHODS[method]()
     term = diffrax.ODETerm(field)
     ts = jnp.asarray(ts)
+    shape = jnp.shape(x0)
+
+    def jac(t, y):
+        return jax.jacfwd(lambda v: field(t, v.reshape(shape), None).ravel())(y.ravel())
+
     state = solver.init(term, ts[0], ts[1], x0, None)
-    carry = (x0, state)
-    out = [x0[None]]
+    eps0 = jnp.zeros(x0.size, dtype=jnp.result_type(float))
+    carry = (x0, state, eps0, jac(ts[0], x0))
+    out = [(x0[None], eps0[None])]
     for first, n, k in segments:
         starts = ts[first : first + n]
         ends = ts[first + 1 : first + n + 1]
@@ -93,17 +106,22 @@ def fixed_grid_solve(field, x0, ts, segments: tuple[Segment, ...], method: str):
         def interval(c, t01, k=k):
             t0, t1 = t01
             h = (t1 - t0) / k
+            y, st, eps, jac_a = c
 
             def step(j, c):
-                y, st = c
+                y, st, s = c
                 ta = t0 + j * h
                 tb = jnp.where(j == k - 1, t1, ta + h)
-                y, _, _, st, _ = solver.step(term, ta, tb, y, None, st, False)
-                return y, st
+                y, y_err, _, st, _ = solver.step(term, ta, tb, y, None, st, False)
+                return y, st, s + jnp.abs(y_err).ravel()
 
-            c = jax.lax.fori_loop(0, k, step, c)
-            return c, c[0]
+            y, st, s = jax.lax.fori_loop(0, k, step, (y, st, jnp.zeros_like(eps)))
+            jac_b = jac(t1, y)
+            eps = expm(0.5 * (t1 - t0) * (jac_a + jac_b)) @ eps + s
+            return (y, st, eps, jac_b), (y, eps)
 
         carry, ys = jax.lax.scan(interval, carry, (starts, ends))
         out.append(ys)
-    return jnp.concatenate(out)
+    ys = jnp.concatenate([o[0] for o in out])
+    eps = jnp.concatenate([o[1] for o in out])
+    return ys, eps.reshape(ys.shape)

@@ -49,6 +49,29 @@ class CampaignReport:
     n_failed: int
     n_pending: int
     files: list[Path]
+    #: runs produced by each integrator (the store's ``integrator``; {} for older stores)
+    integrators: dict[str, int]
+    n_resolved: int
+
+
+def integrator_counts(ds: xr.Dataset) -> tuple[dict[str, int], int]:
+    """({integrator: runs produced}, runs re-solved) of the finished runs of a store."""
+    if "integrator" not in ds:
+        return {}, 0
+    done = np.array(ds["status"].values.tolist(), dtype=object) != "pending"
+    labels = [str(v) for v in ds["integrator"].values[done].tolist()]
+    counts = {k: labels.count(k) for k in sorted(set(labels))}
+    return counts, int(np.asarray(ds["resolved"].values)[done].sum())
+
+
+def integrators_line(ds: xr.Dataset) -> str:
+    """The summary's line of integrators, e.g. 'Integrators: etdrk4 990, adaptive-dopri8 10 (10
+    re-solved: error estimate above the guarantee).'; "" for a store without the record."""
+    counts, resolved = integrator_counts(ds)
+    if not counts:
+        return ""
+    parts = ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+    return f"Integrators: {parts} ({resolved} re-solved: error estimate above the guarantee)."
 
 
 def campaign_statistics(
@@ -154,6 +177,8 @@ def campaign_report(
         n_failed=int((status == "failed").sum()),
         n_pending=int((status == "pending").sum()),
         files=files,
+        integrators=integrator_counts(ds)[0],
+        n_resolved=integrator_counts(ds)[1],
     )
 
 
@@ -167,7 +192,7 @@ def _write_tables(files, per_run, summary, rate, ds, sc) -> None:
         "",
         f"Dispersed: {', '.join(ds.attrs.get('dispersed_keys', []))}. Runs ok "
         f"{int((status == 'ok').sum())}, failed {int((status == 'failed').sum())}, pending "
-        f"{int((status == 'pending').sum())}.",
+        f"{int((status == 'pending').sum())}. {integrators_line(ds)}".rstrip(),
         "",
         f"**Success rate: {100 * rate:.1f} %** (final |l - l_d| <= {sc.campaign.length_tol_m:g} m "
         f"and |angle - angle_d| <= {sc.campaign.angle_tol_rad:g} rad, unless overridden; "

@@ -231,20 +231,27 @@ class Campaign(_Section):
     """Monte Carlo settings (`coulomb_formation.campaign`). Defaults chosen by
     benchmarks/montecarlo.py.
 
-    ``integrator = "fixed"`` (default): explicit Runge-Kutta ``method`` on a fixed time grid
-    shared by all runs of a batch (no lockstep waste under vmap): steps of ``start_dt_s`` (None:
-    1 s) for the first ``start_s`` (the initial transient of the boundary layer), then ``dt_s``
-    (None: 90 % of the method's explicit stability limit for the closed loop).
+    ``integrator = "auto"`` (default): chosen per scenario (`campaign.plan.choose_integrator`):
+    ``"exponential"`` for the reduced model under a law returning charge products (the paper's:
+    its closed-loop Jacobian stays that at the target), ``"adaptive"`` for a sampled controller,
+    ``"fixed"`` otherwise (laws whose Jacobian moves: charge limits, moving references, the truth
+    model). ``"fixed"``: explicit Runge-Kutta ``method`` on a fixed time grid shared by all runs
+    of a batch (no lockstep waste under vmap): steps of ``start_dt_s`` (None: 1 s) for the first
+    ``start_s`` (the initial transient of the boundary layer), then ``dt_s`` (None: 90 % of the
+    method's explicit stability limit for the closed loop).
     ``"exponential"``: ETDRK4 (integrators/etdrk4.py) on the same kind of grid, the closed-loop
-    Jacobian at the target integrated exactly, ``start_dt_s`` None: 2 s, ``dt_s`` None: 300 s
-    (at most ``output_dt_s``); for laws whose Jacobian stays that at the target (the paper's: the
-    `paper` scenario uses it), checked along each run (fault ``stiff`` otherwise, docs/errors.md).
+    Jacobian at the target integrated exactly, ``start_dt_s`` None: 1 s, ``dt_s`` None: 300 s
+    (at most ``output_dt_s``).
     ``"adaptive"``: the scenario's ``[solver]`` (diffrax PID step control), vmapped.
+    Accuracy: a run stored ``ok`` by ``fixed`` or ``exponential`` has a global error estimate at
+    every sample within ``error_angle_rad`` (angles) and ``error_length_m`` (lengths, positions);
+    a run whose estimate is larger is re-solved by adaptive Dopri8 (rtol 1e-10) and labelled so
+    in the store (docs/monte-carlo.md#accuracy).
     Success (campaign-report): at the end |l12 - l12_d|, |l23 - l23_d| <= length_tol_m and
     |theta - theta_d|, |psi - psi_d| <= angle_tol_rad.
     """
 
-    integrator: Literal["fixed", "exponential", "adaptive"] = "fixed"
+    integrator: Literal["auto", "fixed", "exponential", "adaptive"] = "auto"
     method: Literal["bosh3", "tsit5", "dopri5", "ralston", "heun"] = "bosh3"
     dt_s: PositiveFinite | None = None
     start_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1200.0
@@ -252,6 +259,12 @@ class Campaign(_Section):
     batch_size: Annotated[int, Field(gt=0)] = 500
     length_tol_m: PositiveFinite = 0.01
     angle_tol_rad: PositiveFinite = 0.01
+    error_angle_rad: PositiveFinite = Field(
+        1e-5, description="accuracy of every run stored ok: angles, rad"
+    )
+    error_length_m: PositiveFinite = Field(
+        1e-3, description="accuracy of every run stored ok: lengths and positions, m"
+    )
 
 
 class Scenario(_Section):
