@@ -6,7 +6,7 @@ paper's law, side by side in one invocation (issue 10's targets).
     python benchmarks/keeping_campaign.py --today-src /path/to/old/src   # "today" = that checkout
 
 1. The reference's tolerance: 64 dispersed paper runs (24 h, the README's dispersions, outputs
-   every 600 s) on diffrax Dopri5 (PID, atol 1e-12) at rtol 1e-5 ... 1e-10, final states against
+   every 600 s) on diffrax Dopri5 (PID, atol 1e-12) at rtol 1e-2 ... 1e-10, final states against
    diffrax Dopri8 at rtol 1e-12 (atol 1e-14); the loosest rtol whose worst final-state error is
    within the paper campaign's guarantee (1e-6 rad, 1e-6 m) is the reference's.
 2. The reference: the paper campaign at that rtol (campaign.integrator = "adaptive",
@@ -47,7 +47,7 @@ README = [
 ]
 STATE = ("theta", "psi", "l12", "l23")
 GUARANTEE = (1e-6, 1e-6)  # rad, m: the paper campaign's (paper.toml)
-RTOLS = (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
+RTOLS = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
 
 CHILD = r"""
 import json, resource, sys, time
@@ -118,23 +118,31 @@ def _paper_program(runs: int, method: str, rtol: float, atol: float):
     return jax.jit(jax.vmap(one)), inputs
 
 
-def reference_rtol(runs: int) -> tuple[float, dict[float, tuple[float, float]]]:
+def reference_rtol(runs: int) -> tuple[float, dict[float, tuple[float, ...]]]:
     """The loosest `RTOLS` whose Dopri5 final states are within `GUARANTEE` of Dopri8 at rtol
-    1e-12, and the worst (rad, m) final-state errors of each rtol tried."""
+    1e-12, and the worst (rad, m) errors of each rtol tried: final state, then every sample."""
     import jax
 
     fine, inputs = _paper_program(runs, "dopri8", 1e-12, 1e-14)
-    ref = np.asarray(jax.block_until_ready(fine(inputs)))[:, -1]
+    ref = np.asarray(jax.block_until_ready(fine(inputs)))
     errors = {}
     chosen = None
     for rtol in RTOLS:
         fn, _ = _paper_program(runs, "dopri5", rtol, 1e-12)
-        d = np.abs(np.asarray(fn(inputs))[:, -1] - ref)
-        errors[rtol] = (float(d[:, :2].max()), float(d[:, 2:4].max()))
+        d = np.abs(np.asarray(fn(inputs)) - ref)
+        errors[rtol] = (float(d[:, -1, :2].max()), float(d[:, -1, 2:4].max()),
+                        float(d[..., :2].max()), float(d[..., 2:4].max()))  # fmt: skip
         if chosen is None and errors[rtol][0] <= GUARANTEE[0] and errors[rtol][1] <= GUARANTEE[1]:
             chosen = rtol
             break
     return chosen or RTOLS[-1], errors
+
+
+def _rtol_line(rtol, e):
+    return (
+        f"  Dopri5 rtol {rtol:g}: worst final state {e[0]:.1e} rad, {e[1]:.1e} m (every "
+        f"sample {e[2]:.1e} rad, {e[3]:.1e} m) vs Dopri8 rtol 1e-12, 64 paper runs"
+    )
 
 
 def reference_warm(runs: int, rtol: float) -> float:
@@ -179,16 +187,20 @@ def main() -> None:
     ap.add_argument("--accuracy-runs", type=int, default=4)
     ap.add_argument("--today-src", default="/work/main/src", help="the checkout of 'today'")
     ap.add_argument("--skip-today", action="store_true")
+    ap.add_argument("--reference-rtol", type=float, help="skip step 1, use this rtol")
     args = ap.parse_args()
     if args.quick:
         args.keeping_runs, args.truth_runs, args.reference_runs = 100, 40, 500
         args.paper_runs, args.hours = 500, 24.0
     load = lambda: f"load {os.getloadavg()[0]:.1f}"  # noqa: E731
     print(f"machine: {os.cpu_count()} CPU cores, {load()}", flush=True)
-    rtol, errors = reference_rtol(64)
-    for r, (ang, length) in errors.items():
-        print(f"  Dopri5 rtol {r:g}: worst final state {ang:.1e} rad, {length:.1e} m vs Dopri8 "
-              "rtol 1e-12 (64 paper runs)", flush=True)  # fmt: skip
+    if args.reference_rtol:
+        rtol = args.reference_rtol
+        print(f"  reference rtol {rtol:g} as given (--reference-rtol)", flush=True)
+    else:
+        rtol, errors = reference_rtol(64)
+        for r, e in errors.items():
+            print(_rtol_line(r, e), flush=True)
     days = args.hours / 24.0
     keep = ["output_dt_s=600", f"duration_h={args.hours:g}", *README]
     paper = ["output_dt_s=600", *README]

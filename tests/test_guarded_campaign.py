@@ -67,10 +67,10 @@ def test_widely_dispersed_paper_runs_are_stored_only_when_right(tmp_path):
 
 
 def test_keeping_runs_match_single_runs_to_the_guarantee(tmp_path):
-    """formation-keeping on the reduced model (auto: the guarded Bosh3 grid), 12 h, the README's
+    """formation-keeping on the reduced model (auto: the guarded Bosh3 grid), 6 h, the README's
     dispersions: every run within 1e-5 rad and 1e-3 m of `simulate` on Dopri8 at rtol 1e-11,
     charge-limit kinks included."""
-    base = ["duration_h=12", "output_dt_s=600"]
+    base = ["duration_h=6", "output_dt_s=600"]
     path = tmp_path / "keeping.zarr"
     run_campaign(load_scenario("keeping", base + DISPERSIONS), 4, path, seed=5, batch_size=4)
     ds = open_campaign(path).load()

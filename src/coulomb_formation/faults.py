@@ -14,7 +14,7 @@ max_steps          5     the integrator used ``solver.max_steps`` steps
 dt_min             6     the step size fell below ``solver.min_step_s`` (finite but stiff/singular)
 solver_error       7     any other diffrax failure
 controller_error   8     the user's control law raised a Python exception (traced or in a callback)
-stiff              9     a campaign's exponential integrator: dF/dx left the frozen Jacobian
+stiff              9     no longer given (stores of older versions): such runs are now re-solved
 =================  ====  ===========================================================================
 
 Collision, escape and singularity are diffrax `Event`s whose condition functions are continuous
