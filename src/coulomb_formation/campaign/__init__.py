@@ -34,10 +34,17 @@ changes the program (solver, controller.name, ...) cannot be dispersed. Three in
   same kind of grid: the closed-loop Jacobian L at the target at rest (on the sliding surface,
   where the boundary layer makes the loop stiff) is integrated exactly, the rest by four explicit
   stages; ``start_dt_s`` (1 s) steps for the first ``start_s`` seconds (where the law saturates
-  and L does not hold), then ``dt_s`` (300 s). Valid while dF/dx stays close to L: checked about
-  once an hour along each run (fault ``stiff`` otherwise: `batch`).
+  and L does not hold), then ``dt_s`` (300 s). Accurate while dF/dx stays close to L.
 * ``adaptive``: the scenario's ``[solver]`` (diffrax PID step control, `simulation.solve`) under
-  vmap; lanes step in lockstep until the slowest finishes.
+  vmap; lanes step in lockstep until the slowest finishes (its runs are as accurate as that
+  solver's tolerances: not checked against the guarantee below).
+
+``auto`` (the default) picks one per scenario (`plan.choose_integrator`). Every ``fixed`` and
+``exponential`` run carries a global error estimate (`integrators.error_control`,
+docs/physics.md#error-estimates); a run above the guarantee (``campaign.error_angle_rad``,
+``error_length_m``) at a stored sample, or non-finite, is re-solved by adaptive Dopri8 in the same
+batch, and the store records which integrator produced each run (``integrator``, ``resolved``,
+``error_estimate``).
 
 The truth model (``formation.model = "cartesian"``) is batched the same way, its three craft
 placed from the dispersed ``[initial]`` state inside the batch.
@@ -47,12 +54,13 @@ integrators").
 
 The store (zarr v3, written with xarray) has dimensions ``run`` and ``time``, the variables of a
 single run's result.nc with a leading ``run`` axis, one ``(run,)`` variable per dispersed key
-named by its dotted path, ``status`` ("ok", "failed", "pending"), ``failure_reason`` and
-``solver_steps``. It is written batch by batch (region writes); ``batch_done[b] = 1`` is written
-after batch ``b``'s data, so an interrupted campaign resumes (`run_campaign(..., resume=True)`)
-with no duplicate or missing runs: batches whose flag is unset are recomputed, and recomputing a
-batch gives the same values. A campaign whose batches stop finishing is stopped the same way by
-a watchdog (`executors.Watchdog`: `CampaignStalled`, exit code 4, docs/errors.md#hung-campaign).
+named by its dotted path, ``status`` ("ok", "failed", "pending"), ``failure_reason``,
+``solver_steps``, ``integrator``, ``resolved`` and ``error_estimate``. It is written batch by
+batch (region writes); ``batch_done[b] = 1`` is written after batch ``b``'s data, so an
+interrupted campaign resumes (`run_campaign(..., resume=True)`) with no duplicate or missing
+runs: batches whose flag is unset are recomputed, and recomputing a batch gives the same values.
+A campaign whose batches stop finishing is stopped the same way by a watchdog
+(`executors.Watchdog`: `CampaignStalled`, exit code 4, docs/errors.md#hung-campaign).
 """
 
 from coulomb_formation.campaign.batch import (

@@ -55,10 +55,13 @@ def choose_integrator(scenario: Scenario) -> str:
     (the fixed grid integrates the continuous law); "exponential" (ETDRK4) for the reduced model
     under a law returning charge products (the paper's: inside the boundary layer its closed-loop
     Jacobian stays that at the target, which ETDRK4 integrates exactly); "fixed" (Bosh3 at its
-    stability limit) otherwise: laws whose Jacobian moves (charge limits, moving references:
-    formation-keeping, smc-realizable) and the truth model, where it was the fastest guarded
-    integrator measured (benchmarks/keeping_campaign.py). A wrong choice costs time, not
-    accuracy: the runs the fast integrator cannot do to the guarantee are re-solved (`batch`)."""
+    stability limit, its error estimate carried by the linearised flow) otherwise: laws whose
+    Jacobian moves (charge limits, moving references: formation-keeping, smc-realizable), where
+    it kept the speed of the unguarded grid with no run re-solved (1 000 reduced `keeping` runs
+    of 96 h, benchmarks/keeping_campaign.py), and the truth model, where the estimate of 96 h
+    runs is above the default guarantee for every run, which are then all re-solved (correct,
+    slow: docs/benchmarks.md). A wrong choice costs time, not accuracy: the runs the fast
+    integrator cannot do to the guarantee are re-solved (`batch`)."""
     from coulomb_formation.control import get_controller
 
     if scenario.controller.sample_s:
