@@ -42,8 +42,10 @@ from coulomb_formation.simulation import Assembly, assemble
 FIXED_GRID = ("fixed", "exponential")
 
 #: Default steps (s) of the fixed-grid integrators during and after the start (chosen by
-#: benchmarks/montecarlo.py --solvers: final-state errors ~1e-9 rad against the 1e-6 required).
-EXPONENTIAL_START_DT_S, EXPONENTIAL_DT_S = 1.0, 300.0
+#: benchmarks/montecarlo.py --solvers: final-state errors ~1e-9 rad against the 1e-6 required;
+#: ETDRK4's start step 0.5 s so that its step-doubling estimate of the first minutes' samples
+#: stays within the paper's 1e-6 m: 4.5e-6 m with 1 s steps at 60 s, the actual error 3.2e-7 m).
+EXPONENTIAL_START_DT_S, EXPONENTIAL_DT_S = 0.5, 300.0
 FIXED_START_DT_S = 1.0
 
 #: Fraction of the explicit stability limit used by the default fixed step.

@@ -240,7 +240,7 @@ class Campaign(_Section):
     ``start_s`` (the initial transient of the boundary layer), then ``dt_s`` (None: 90 % of the
     method's explicit stability limit for the closed loop).
     ``"exponential"``: ETDRK4 (integrators/etdrk4.py) on the same kind of grid, the closed-loop
-    Jacobian at the target integrated exactly, ``start_dt_s`` None: 1 s, ``dt_s`` None: 300 s
+    Jacobian at the target integrated exactly, ``start_dt_s`` None: 0.5 s, ``dt_s`` None: 300 s
     (at most ``output_dt_s``).
     ``"adaptive"``: the scenario's ``[solver]`` (diffrax PID step control), vmapped.
     Accuracy: a run stored ``ok`` by ``fixed`` or ``exponential`` has a global error estimate at
