@@ -10,11 +10,14 @@ from the fast integrator only if the largest measure over its kept samples is at
 `ACCEPT` of its integrator; any other run is re-solved by the safe adaptive integrator
 (`campaign.batch`).
 
-ACCEPT comes from measured ratios actual error / estimate (benchmarks/keeping_campaign.py,
-tests/test_error_control.py): ETDRK4 with step doubling at most 0.27 on 255 widely dispersed
-paper runs, so 1; the summed embedded estimates of Bosh3 up to 1.05 where a step crosses a kink
-of the law (a charge reaching its limit: the step's error is then of lower order than the
-estimate assumes), so 0.5.
+ACCEPT comes from measured ratios actual error / estimate: ETDRK4's step doubling bounds the
+pair's error (docs/physics.md#error-estimates), and its estimate was about 14x the actual error
+at every sample of a paper run (1 s and 0.5 s start steps), at most 0.27x on 255 widely dispersed
+paper runs (the prototype on branch ``integrators``), so 1; Bosh3's summed embedded estimates
+were up to 1.05x below the actual error where a step crosses a kink of the law (a charge reaching
+its limit: that step's error is of lower order than the estimate assumes; same prototype), so 0.5
+(with the propagation across output intervals the estimate of the nominal 96 h `keeping` run was
+0.36 at its largest, the actual error 3.4e-3 of the guarantee).
 """
 
 from __future__ import annotations
