@@ -30,11 +30,11 @@ import coulomb_formation
 import coulomb_formation.campaign.run as campaign_run
 from coulomb_formation.campaign import (
     BatchProgram,
-    compute_batch,
     executors,
     open_campaign,
     plan_for,
     run_campaign,
+    sample,
 )
 from coulomb_formation.control import allocation
 from coulomb_formation.errors import EXIT_CAMPAIGN_STALLED, CampaignStalled
@@ -113,14 +113,16 @@ def test_truth_model_keeping_campaign_with_two_threads_completes(tmp_path):
 
 
 def test_keeping_batch_programs_hold_no_lapack_call():
-    """The reduced-model formation-keeping batch program, compiled as a campaign compiles it,
+    """The reduced-model formation-keeping batch program, lowered as a campaign lowers it,
     calls no LAPACK kernel (with ``jnp.linalg.pinv`` in `product_family` it held three SVDs:
     two in the solver's loops, one in the outputs), so its batches run concurrently."""
     sc = load_scenario("keeping", ["duration_h=0.5", "output_dt_s=600", *DISPERSIONS])
-    batch = compute_batch(sc.to_toml(), 2, 2, 0)
-    assert set(batch.status) == {"ok"}
-    _, program = plan_for(sc, 2)
-    assert program.lapack_calls == () and program._one_at_a_time is None
+    plan, program = plan_for(sc, 2)
+    values = sample(plan.scenario, 2, np.arange(2))
+    table = np.stack([values[k] for k in plan.keys], axis=1)
+    # jax inserts the LAPACK custom calls when it lowers (on the CPU): no need to compile
+    lowered = program._jitted.lower(plan.dispersed_inputs(table)).as_text()
+    assert "@lapack_" not in lowered and "custom_call" not in lowered
 
 
 def test_charge_allocation_has_no_lapack_call_and_is_the_pseudo_inverse():

@@ -35,7 +35,7 @@ def test_rk_solve_matches_the_campaign_fixed_grid():
     ts = output_times(3600.0, 300.0)
     segments = fixed_grid(ts, 600.0, 1.0, 17.0)
     x0 = jnp.asarray(sc.initial.as_list())
-    ref = np.asarray(fixed_grid_solve(loop, x0, ts, segments, "bosh3"))
+    ref = np.asarray(fixed_grid_solve(loop, x0, ts, segments, "bosh3")[0])  # (states, estimate)
     ours = np.asarray(jax.jit(lambda x: rk_solve(loop, x, *step_times(ts, segments)))(x0))
     assert ref.shape == ours.shape == (len(ts), 8)
     np.testing.assert_allclose(ours, ref, rtol=1e-12, atol=1e-14)
