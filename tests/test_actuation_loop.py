@@ -33,6 +33,15 @@ from coulomb_formation.simulation import assemble, simulate
 
 PROTONS = dict(n_e=1e6, t_e=5e3, n_i=1e6, t_i=1e4, m_i_amu=1.007276467)
 W = 7.2921159e-5
+#: The [plasma] table of PROTONS with equinox eclipses.
+STORM_PLASMA = {
+    "electron_density_m3": 1e6,
+    "electron_temperature_eV": 5e3,
+    "ion_density_m3": 1e6,
+    "ion_temperature_eV": 1e4,
+    "ion_mass_amu": 1.007276467,
+    "sunlight": "equinox",
+}
 
 
 def _spheres(sc):
@@ -81,14 +90,7 @@ def test_craft_without_emitters_float_where_the_currents_balance():
         "craft": [{"position_m": [0.0, 100.0, 0.0]}, {"position_m": [0.0, -100.0, 0.0]}],
         "controller": {"name": "constant-charge", "charges_C": [2e-6, -2e-6]},
         "actuation": {"kind": "potential", "max_current_A": 0.0},
-        "plasma": {
-            "electron_density_m3": 1e6,
-            "electron_temperature_eV": 5e3,
-            "ion_density_m3": 1e6,
-            "ion_temperature_eV": 1e4,
-            "ion_mass_amu": 1.007276467,
-            "sunlight": "equinox",
-        },
+        "plasma": STORM_PLASMA,
     }
     ds = simulate(validate_scenario(data))
     pos = ds.position.transpose("time", "craft", "axis").values
@@ -138,15 +140,7 @@ def test_saturated_emitter_and_eclipse_against_the_charge_dynamics():
         "craft": [{"position_m": [0.0, 500.0, 0.0]}, {"position_m": [0.0, -500.0, 0.0]}],
         "controller": {"name": "constant-charge", "charges_C": [1e-5, -1e-5]},
         "actuation": {"kind": "potential", "max_current_A": i_max},
-        "plasma": {
-            "electron_density_m3": 1e6,
-            "electron_temperature_eV": 5e3,
-            "ion_density_m3": 1e6,
-            "ion_temperature_eV": 1e4,
-            "ion_mass_amu": 1.007276467,
-            "sunlight": "equinox",
-            "sun_angle_rad": math.pi,
-        },
+        "plasma": {**STORM_PLASMA, "sun_angle_rad": math.pi},
     }
     sc = validate_scenario(data)
     ds = simulate(sc)
