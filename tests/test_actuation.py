@@ -58,32 +58,19 @@ def test_saturated_emitter_balances_the_plasma_and_no_emitter_floats():
     layout = es.single_sphere_layout(jnp.array([1.0]))
     c = 4 * np.pi * sc.epsilon_0
     rho = jnp.zeros((1, 3))
-    sat = actuate(
-        rho,
-        jnp.array([c * 3e4]),
-        layout,
-        KC,
-        jnp.inf,
-        act.make_actuation("potential", max_current_A=1e-4),
-        storm(),
-        0.0,
-    )
+
+    def asked_30_kV(max_current_A):
+        action = act.make_actuation("potential", max_current_A=max_current_A)
+        return actuate(rho, jnp.array([c * 3e4]), layout, KC, jnp.inf, action, storm(), 0.0)
+
+    sat = asked_30_kV(1e-4)
     v_ref = root(lambda v: oml_current(v, 1.0, **STORM) + 1e-4)
     assert float(sat.potential_V[0]) == pytest.approx(v_ref, rel=REL)
     assert 0 < v_ref < 3e4
     assert bool(sat.saturated[0])
     assert float(sat.emitter_current_A[0]) == 1e-4
     assert float(sat.environment_current_A[0]) == pytest.approx(-1e-4, rel=1e-9)
-    off = actuate(
-        rho,
-        jnp.array([c * 3e4]),
-        layout,
-        KC,
-        jnp.inf,
-        act.make_actuation("potential", max_current_A=0.0),
-        storm(),
-        0.0,
-    )
+    off = asked_30_kV(0.0)
     assert float(off.potential_V[0]) == pytest.approx(
         root(lambda v: oml_current(v, 1.0, **STORM)), rel=REL
     )

@@ -260,12 +260,14 @@ def _resolve_program(scenario_toml: str, batch_size: int) -> BatchProgram:
     return _make_batch_fn(plan, resolve_solver(plan.scenario.solver))
 
 
-def _resolve(plan: Plan, table: np.ndarray, flagged: np.ndarray, sol: BatchSolution):
+def _resolve(
+    scenario_toml: str, plan: Plan, table: np.ndarray, flagged: np.ndarray, sol: BatchSolution
+):
     """``sol`` with the rows ``flagged`` replaced by the safe adaptive integrator's runs of the
     same dispersed values (rows of ``table``), `RESOLVE_BATCH` at a time (the last chunk padded
-    with copies of its last row)."""
+    with copies of its last row). ``plan`` is that of ``scenario_toml`` (`_cached`)."""
     with _PLANS:
-        program = _resolve_program(plan.scenario.to_toml(), plan.batch_size)
+        program = _resolve_program(scenario_toml, plan.batch_size)
     out = jax.tree_util.tree_map(np.array, sol)  # writable copies
     for start in range(0, flagged.size, RESOLVE_BATCH):
         rows = flagged[start : start + RESOLVE_BATCH]
@@ -311,7 +313,7 @@ def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) ->
     flagged = np.flatnonzero(~np.asarray(solution.trusted))
     if flagged.size:
         error = np.asarray(solution.error)  # the fast integrator's, kept for the store
-        solution = _resolve(plan, table, flagged, solution)._replace(error=error)
+        solution = _resolve(scenario_toml, plan, table, flagged, solution)._replace(error=error)
         labels[flagged] = f"adaptive-{RESOLVE_METHOD}"
     solution = solution._replace(steps=np.asarray(solution.steps, dtype=np.int64))
     failed = np.asarray(solution.status) != FaultKind.COMPLETED

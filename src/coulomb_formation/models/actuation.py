@@ -156,29 +156,19 @@ def quasi_static_potentials(
     )
 
 
-class Actuated(eqx.Module):
-    """What the actuation gives the truth model at one instant (SI, Hill axes).
-
-    commanded_V (N,), potential_V (N,), emitter_current_A (N,), environment_current_A (N,),
-    saturated (N,), craft_charges_C (N,), sphere_charges_C (M,), forces_N (N, 3), torques_Nm
-    (N, 3) about each craft's centre of mass, capacitance_F (N, N).
+class Actuated(QuasiStatic):
+    """What the actuation gives the truth model at one instant (SI, Hill axes): the emitter
+    state of `QuasiStatic` (potential_V, emitter_current_A, environment_current_A, saturated,
+    power_W; per craft) and commanded_V (N,), craft_charges_C (N,), sphere_charges_C (M,),
+    forces_N (N, 3), torques_Nm (N, 3) about each craft's centre of mass, capacitance_F (N, N).
     """
 
     commanded_V: Array
-    potential_V: Array
-    emitter_current_A: Array
-    environment_current_A: Array
-    saturated: Array
     craft_charges_C: Array
     sphere_charges_C: Array
     forces_N: Array
     torques_Nm: Array
     capacitance_F: Array
-
-    @property
-    def power_W(self) -> Array:
-        """P = |V I_emit| per craft, W."""
-        return jnp.abs(self.potential_V * self.emitter_current_A)
 
 
 def actuate(
@@ -205,35 +195,33 @@ def actuate(
     n = p.shape[-1]
     if actuation.kind == "charge":
         v_cmd = craft_potentials(c, law_charges_C)
-        v = v_cmd
         if plasma is None:
             i_env = jnp.zeros(n)
         else:
-            i_env = craft_current(v, layout.radii_m, p, plasma, sunlit)
-        i_emit, saturated = -i_env, jnp.zeros(n, dtype=bool)
+            i_env = craft_current(v_cmd, layout.radii_m, p, plasma, sunlit)
+        emitter = QuasiStatic(
+            potential_V=v_cmd,
+            emitter_current_A=-i_env,
+            environment_current_A=i_env,
+            saturated=jnp.zeros(n, dtype=bool),
+        )
     elif actuation.kind == "potential":
         if plasma is None:
             raise ValueError("potential actuation needs a plasma (the environment currents)")
         v_cmd = potential_commands(law_charges_C, c, actuation.max_potential_V)
-        qs = quasi_static_potentials(
+        emitter = quasi_static_potentials(
             v_cmd, layout.radii_m, p, plasma, sunlit, actuation.max_current_A
-        )
-        v, i_emit, i_env, saturated = (
-            qs.potential_V,
-            qs.emitter_current_A,
-            qs.environment_current_A,
-            qs.saturated,
         )
     else:
         raise ValueError(f"actuation kind must be 'charge' or 'potential', got {actuation.kind!r}")
-    q = x @ v
+    q = x @ emitter.potential_V
     f_k = sphere_forces(pos, q, p, coulomb_constant, debye_length_m)
     return Actuated(
+        potential_V=emitter.potential_V,
+        emitter_current_A=emitter.emitter_current_A,
+        environment_current_A=emitter.environment_current_A,
+        saturated=emitter.saturated,
         commanded_V=v_cmd,
-        potential_V=v,
-        emitter_current_A=i_emit,
-        environment_current_A=i_env,
-        saturated=saturated,
         craft_charges_C=p.T @ q,
         sphere_charges_C=q,
         forces_N=p.T @ f_k,
