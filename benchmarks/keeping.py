@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from coulomb_formation.physics.coulomb import sphere_potential
+from coulomb_formation.reporting.metrics import settling_time_s
 from coulomb_formation.results import actuation_summary
 from coulomb_formation.scenario import load_scenario
 from coulomb_formation.simulation import simulate
@@ -32,18 +33,14 @@ VARIANTS = {
 
 
 def settle_time_h(ds):
+    """The time (h) from which all four keeping targets hold to the end (NaN: not at the end)."""
     ok = (
         (np.abs(ds.theta) <= 0.02)
         & (np.abs(ds.psi) <= 0.01)
         & (np.abs(ds.l12 - 40) <= 0.5)
         & (np.abs(ds.l23 - 30) <= 0.5)
     ).values
-    bad = np.nonzero(~ok)[0]
-    return (
-        float(ds.time[bad[-1] + 1]) / 3600
-        if len(bad) and bad[-1] + 1 < len(ok)
-        else (0.0 if not len(bad) else float("nan"))
-    )
+    return float(settling_time_s(ds.time.values, ok)) / 3600
 
 
 def peak_potential_V(sc, ds) -> float:
