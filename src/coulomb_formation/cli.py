@@ -308,7 +308,7 @@ def tune(
         set_,
         time_limit_s,
         force=force,
-        echo=lambda line: typer.echo(line),
+        echo=typer.echo,
     )
 
 
