@@ -1,0 +1,63 @@
+"""The project's one unit convention for everything a person reads.
+
+Files (NetCDF, zarr, JSON, TOML) hold SI values with the unit in the name (``potential_V``,
+``products_C2``). Screens, tables and figures show each kind of quantity in one display unit,
+chosen so that the values a Coulomb formation at GEO produces read as plain numbers: charge
+products of ~1e-12 C² as μC², charges as μC, potentials as kV, emitter currents as mA, times as
+hours. Every label names its unit; nothing converts by hand outside this module.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class DisplayUnit(NamedTuple):
+    """A display unit: its symbol and the factor that turns an SI value into it."""
+
+    symbol: str
+    per_si: float
+
+
+DISPLAY: dict[str, DisplayUnit] = {
+    "product": DisplayUnit("μC²", 1e12),  # SI: C²
+    "charge": DisplayUnit("μC", 1e6),  # SI: C
+    "potential": DisplayUnit("kV", 1e-3),  # SI: V
+    "current": DisplayUnit("mA", 1e3),  # SI: A
+    "power": DisplayUnit("W", 1.0),
+    "force": DisplayUnit("N", 1.0),
+    "torque": DisplayUnit("N m", 1.0),
+    "length": DisplayUnit("m", 1.0),
+    "rate": DisplayUnit("m/s", 1.0),
+    "angle": DisplayUnit("rad", 1.0),
+    "angle_rate": DisplayUnit("rad/s", 1.0),
+    "time": DisplayUnit("h", 1.0 / 3600.0),  # SI: s
+}
+
+
+def unit(kind: str) -> DisplayUnit:
+    """The display unit of a kind of quantity (a key of ``DISPLAY``)."""
+    try:
+        return DISPLAY[kind]
+    except KeyError:
+        raise KeyError(f"no display unit for {kind!r}; known: {', '.join(DISPLAY)}") from None
+
+
+def to_display(kind: str, value_si):
+    """An SI value (scalar or array) in the display unit of ``kind``."""
+    scale = unit(kind).per_si
+    if isinstance(value_si, (int, float)):
+        return float(value_si) * scale
+    return np.asarray(value_si, dtype=float) * scale
+
+
+def from_display(kind: str, value):
+    """A value given in the display unit of ``kind``, in SI."""
+    return float(value) / unit(kind).per_si
+
+
+def label(name: str, kind: str) -> str:
+    """An axis or column label with its unit: ``label("Q12", "product") == "Q12 (μC²)"``."""
+    return f"{name} ({unit(kind).symbol})"
