@@ -68,10 +68,14 @@ def test_run_outputs_are_consistent(paper_run):
 def test_summary_json(paper_run):
     out, ds, info, result = paper_run
     assert info["scenario"] == "paper"
-    for key in ("theta", "psi", "l12", "l23", "Q12", "Q13", "Q23"):
-        assert info["final"][key] == pytest.approx(float(ds[key][-1]), rel=1e-12)
+    keys = {"theta": "theta_rad", "psi": "psi_rad", "l12": "l12_m", "l23": "l23_m",
+            "Q12": "Q12_C2", "Q13": "Q13_C2", "Q23": "Q23_C2"}  # fmt: skip
+    assert sorted(info["final"]) == sorted(keys.values())  # SI, the unit in every key
+    for name, key in keys.items():
+        assert info["final"][key] == pytest.approx(float(ds[name][-1]), rel=1e-12)
     assert info["realizable_fraction"] == pytest.approx(float(ds["realizable"].mean()))
-    assert info["peak_abs"]["Q12"] == pytest.approx(float(np.abs(ds["Q12"]).max()))
+    assert info["peak_abs"]["Q12_C2"] == pytest.approx(float(np.abs(ds["Q12"]).max()))
+    assert info["peak_abs"]["q1_C"] == pytest.approx(float(np.nanmax(np.abs(ds["q1"]))))
     assert info["wall_time_s"] > 0
     assert "wall time" in result.output
 
@@ -99,7 +103,7 @@ def test_report_html_written_beside_the_results(paper_run):
     assert_self_contained(page)
     assert "coulomb run paper: paper-smc on the collinear model" in page
     assert "Formation in the Hill frame (3D)" in page and "Line attitude and lengths" in page
-    assert f"{info['final']['theta']:.4g}" in page  # the summary's final theta, in its table
+    assert f"{info['final']['theta_rad']:.4g}" in page  # the summary's final theta, in its table
     assert sorted(p.name for p in out.iterdir()) == [
         "figures", "report.html", "result.nc", "summary.json"
     ]  # fmt: skip
@@ -127,6 +131,10 @@ def test_set_overrides_apply(runner, tmp_path):
     np.testing.assert_allclose(ds["F12"], 8.99e9 * ds["Q12"] * h12 / ds["l12"] ** 2, rtol=1e-12)
     info = json.loads((out / "summary.json").read_text())
     assert info["duration_s"] == 1800.0
+    assert info["overrides"] == [
+        "duration_h=0.5", "controller.disturbance_known=false", "physics.debye_length_m=200"
+    ]  # fmt: skip
+    assert json.loads(ds.attrs["scenario_overrides"]) == info["overrides"]
 
 
 @pytest.mark.parametrize(

@@ -44,9 +44,9 @@ def test_existing_results_need_force(tmp_path):
     write_run(dataset(41.0), folder)
     with pytest.raises(OutputExistsError, match="already holds results.*--force"):
         write_run(dataset(42.0), folder)
-    assert json.loads((folder / "summary.json").read_text())["final"]["l12"] == 41.0
+    assert json.loads((folder / "summary.json").read_text())["final"]["l12_m"] == 41.0
     write_run(dataset(42.0), folder, force=True)
-    assert json.loads((folder / "summary.json").read_text())["final"]["l12"] == 42.0
+    assert json.loads((folder / "summary.json").read_text())["final"]["l12_m"] == 42.0
     # a folder with other files but no results is fine; a file is not a folder
     other = tmp_path / "other"
     other.mkdir()
@@ -105,7 +105,7 @@ def test_result_names_are_the_run_outputs():
 
 
 def page(ds, info):
-    return f"<p>l12 {info['final']['l12']:g}</p>"
+    return f"<p>l12 {info['final']['l12_m']:g}</p>"
 
 
 def test_report_page_is_written_with_the_results_all_or_nothing(tmp_path):
@@ -120,7 +120,7 @@ def test_report_page_is_written_with_the_results_all_or_nothing(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         write_run(dataset(42.0), folder, report=broken, force=True)
     assert (folder / "report.html").read_text() == "<p>l12 41</p>"  # the previous set stays
-    assert json.loads((folder / "summary.json").read_text())["final"]["l12"] == 41.0
+    assert json.loads((folder / "summary.json").read_text())["final"]["l12_m"] == 41.0
     # report.html counts as results: refused without --force; a rewrite without it removes it
     with pytest.raises(OutputExistsError, match="report.html"):
         check_output_folder(folder)

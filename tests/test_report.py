@@ -85,7 +85,7 @@ def test_numbers_come_from_the_runs(report):
     # realizable fraction of paper-smc on `keeping`
     k = rep.outcomes["keeping/paper-smc/collinear"].ds
     assert f"{100 * np.mean(k['realizable'].values):.1f}%" in text
-    # the run's final products in uC^2
+    # the run's final products in μC²
     final = ", ".join(fmt(k * 1e12) for k in (ds[n].values[-1] for n in ("Q12", "Q13", "Q23")))
     assert final in text
 
@@ -93,7 +93,7 @@ def test_numbers_come_from_the_runs(report):
 def test_paper_values_labelled_and_forces(report):
     rep, _ = report
     text = rep.markdown.read_text()
-    assert "Q12 = -21.13, Q13 = +33.24, Q23 = -18.72 uC^2" in text
+    assert "Q12 = -21.13, Q13 = +33.24, Q23 = -18.72 μC²" in text
     assert "paper: F12 = F13 = F23 -> 6.098e-05 N" in text
     assert "paper: Omega = 2.6617e-06 rad/s" in text
     row = next(line for line in text.splitlines() if "6.098e-05" in line)

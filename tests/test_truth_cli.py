@@ -136,16 +136,16 @@ def test_equilibrium_json(runner):
     # Q13 given; an orbit-normal line; a Debye length
     result = runner.invoke(
         app,
-        ["equilibrium", "--Q13", "33.24e-12", "--configuration", "orbit-normal",
+        ["equilibrium", "--Q13", "33.24", "--configuration", "orbit-normal",
          "--debye-length-m", "200", "--radius-m", "2", "--json"],
     )  # fmt: skip
     d = json.loads(result.output)
-    assert d["configuration"] == "orbit-normal" and d["Q13"] == 33.24e-12
+    assert d["configuration"] == "orbit-normal" and d["Q13"] == pytest.approx(33.24e-12)
     v = np.array(d["potential_V"]) / (1 + 2.0 / 200.0)
     np.testing.assert_allclose(d["potential_shielded_V"], v)
 
 
-@pytest.mark.parametrize("args", [[], ["--Q13", "1e-11", "--min-max-charge"]])
+@pytest.mark.parametrize("args", [[], ["--Q13", "10", "--min-max-charge"]])
 def test_equilibrium_member_choice_is_required_once(runner, args):
     result = runner.invoke(app, ["equilibrium", *args])
     assert result.exit_code == 2 and result.output.startswith("error: ")  # a UserError

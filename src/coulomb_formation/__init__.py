@@ -1,6 +1,8 @@
 """coulomb-formation: modelling, control and simulation of Coulomb spacecraft formations.
 
-JAX is switched to float64 on import: every array in the package is double precision.
+JAX is switched to float64 on import (every array in the package is double precision) without
+importing JAX: through ``JAX_ENABLE_X64`` when JAX is not imported yet (JAX reads it on import),
+through its config otherwise; so ``coulomb list`` and ``--help`` do not pay for JAX.
 
 The public API (README, "Python API")::
 
@@ -18,16 +20,18 @@ The public API (README, "Python API")::
 - errors: `CoulombError`, `UserError`, `ScenarioError`, `CampaignError`, `CampaignStalled`,
   `RunFault` (docs/errors.md).
 
-The names are imported on first use, so ``import coulomb_formation`` costs little more than
-importing JAX.
+The names are imported on first use, so ``import coulomb_formation`` costs almost nothing.
 """
 
 import importlib
+import os
+import sys
 from typing import Any
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
+if "jax" in sys.modules:
+    sys.modules["jax"].config.update("jax_enable_x64", True)
+else:
+    os.environ["JAX_ENABLE_X64"] = "1"  # read by JAX when it is imported
 
 __version__ = "0.1.0"
 

@@ -5,17 +5,23 @@ with the code of their kind: 2 for bad input (scenario, ``--set``, arguments, us
 folder that holds results), 3 for a run that stopped at a fault (its results up to the fault are
 written), 4 for a campaign stopped by its watchdog (resumable), 130 for Ctrl-C. Every
 subcommand gets this from `_ReportingGroup`.
+
+Everything a person reads here shows the display units of `reporting.units` (μC², μC, kV, h);
+files hold SI. JAX, numpy and the models are imported inside the commands that use them, so
+``coulomb list``, ``show`` of a file's keys, and ``--help`` start fast.
 """
 
 from __future__ import annotations
 
+import inspect
+import json
+import math
 import os
 import sys
 import time
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -30,6 +36,7 @@ from coulomb_formation.errors import (
     CoulombError,
     UserError,
 )
+from coulomb_formation.reporting import units
 
 console = Console()
 err_console = Console(stderr=True)
@@ -43,7 +50,8 @@ def report_error(message: str) -> None:
 
 
 class _ReportingGroup(TyperGroup):
-    """Runs every subcommand so that a `CoulombError` ends it with one line and its exit code."""
+    """Runs every subcommand so that a `CoulombError` ends it with one line and its exit code;
+    gives every command's help its plain form (`_plain_help`)."""
 
     def invoke(self, ctx):
         try:
@@ -51,6 +59,53 @@ class _ReportingGroup(TyperGroup):
         except CoulombError as exc:
             report_error(str(exc))
             raise typer.Exit(exc.exit_code) from None
+
+    def get_command(self, ctx, cmd_name):
+        command = super().get_command(ctx, cmd_name)
+        if command is not None:
+            _plain_help(command, ctx)
+        return command
+
+    def get_params(self, ctx):
+        params = super().get_params(ctx)
+        for param in params:
+            _plain_type(param)
+        return params
+
+
+#: Typer's type tags (<float>, <list[str]>, ...) as the words the help shows.
+_TYPE_WORDS = {"float": "NUMBER", "int": "INTEGER", "str": "TEXT", "path": "PATH"}
+
+
+def _plain_type(param) -> None:
+    """The help's type column without raw tags: nothing for a flag, the option's metavar, else
+    NUMBER, INTEGER, TEXT or PATH (typer prints ``<bool>``, ``<list[str]>``)."""
+    if getattr(param, "_plain", False) or not hasattr(param, "display_type_rich"):
+        return
+    tagged = param.display_type_rich
+
+    def display_type_rich(ctx):
+        if getattr(param, "is_flag", False):
+            return None
+        text = tagged(ctx)
+        if not text or not text.startswith("<"):
+            return text
+        word = text.strip("<>").removeprefix("list[").rstrip("]")
+        return _TYPE_WORDS.get(word, word.upper())
+
+    param.display_type_rich = display_type_rich
+    param._plain = True
+
+
+def _plain_help(command, ctx) -> None:
+    """A command's help as paragraphs that the terminal wraps (the docstring's line breaks
+    removed) and its parameters' types in words (`_plain_type`)."""
+    if command.help and not getattr(command, "_plain", False):
+        paragraphs = inspect.cleandoc(command.help).split("\n\n")
+        command.help = "\n\n".join(" ".join(p.split()) for p in paragraphs)
+        command._plain = True
+    for param in command.get_params(ctx):
+        _plain_type(param)
 
 
 app = typer.Typer(
@@ -63,9 +118,36 @@ app = typer.Typer(
 )
 
 
+def _version(value: bool) -> None:
+    if value:
+        from coulomb_formation import provenance
+
+        commit = provenance.git_commit()
+        typer.echo(
+            f"coulomb-formation {provenance.version()}" + (f" (commit {commit})" if commit else "")
+        )
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="print the version and exit"
+        ),
+    ] = False,
+) -> None:
+    """Model, control and simulate Coulomb spacecraft formations."""
+
+
 SetOption = Annotated[
     list[str] | None,
-    typer.Option("--set", help="override a scenario key: KEY=VALUE (dotted key, TOML value)"),
+    typer.Option(
+        "--set",
+        metavar="KEY=VALUE",
+        help="override a scenario key: dotted KEY, TOML VALUE (repeatable)",
+    ),
 ]
 
 
@@ -107,12 +189,14 @@ def run(
         except RunFault as exc:
             fault, ds = exc, exc.dataset
     ds.attrs["wall_time_s"] = time.perf_counter() - start
+    ds.attrs["scenario_overrides"] = json.dumps(list(set_ or []))  # for summary.json
     info = write_run(
         ds,
         folder,
         figures=paper_figures if figures else None,
         report=(lambda d, s: run_page(d, summary=s)) if html else None,
         force=force,
+        scenario=sc,
     )
     _print_summary(info)
     console.print(f"results in [bold]{folder}[/bold]")
@@ -121,23 +205,68 @@ def run(
         raise typer.Exit(EXIT_RUN_FAULT)
 
 
+#: The kind of quantity (`reporting.units`) of each SI unit of a summary.json key.
+_KIND_OF_UNIT = {
+    "rad": "angle",
+    "m": "length",
+    "C2": "product",
+    "C": "charge",
+    "N": "force",
+    "V": "potential",
+    "s": "time",
+}
+
+
+def _kind(key: str) -> str | None:
+    """The kind of quantity of a summary.json key (``Q12_C2`` -> product), None if unknown."""
+    name, _, unit = key.rpartition("_")
+    return _KIND_OF_UNIT.get(unit) if name else None
+
+
+def _label(key: str, name: str | None = None) -> str:
+    """A summary.json key as a label in display units: ``Q12_C2`` -> ``Q12 (μC²)``."""
+    kind = _kind(key)
+    return key if kind is None else units.label(name or key.rpartition("_")[0], kind)
+
+
+def _value(key: str, value) -> str:
+    """A summary.json value (SI) in the display unit of its key."""
+    kind = _kind(key)
+    return _fmt(value if value is None or kind is None else units.to_display(kind, value))
+
+
 def _print_summary(info: dict) -> None:
     table = Table(title=f"{info['scenario']} — {info['controller']} on the {info['model']} model")
     table.add_column("quantity")
     ended = "final" if info.get("status", "completed") == "completed" else info["status"]
-    table.add_column(f"{ended} (t = {info['duration_s'] / 3600:g} h)", justify="right")
+    hours = units.to_display("time", info["duration_s"])
+    table.add_column(f"{ended} (t = {hours:g} h)", justify="right")
     table.add_column("peak |.|", justify="right")
-    units = {"theta": "rad", "psi": "rad", "l12": "m", "l23": "m"}
-    for key, value in info["final"].items():
-        unit = units.get(key, "C^2")
-        peak = info["peak_abs"].get(key)
-        table.add_row(f"{key} ({unit})", _fmt(value), _fmt(peak))
-    for key in ("F12", "F13", "F23", "q1", "q2", "q3"):
-        if key in info["peak_abs"]:
-            table.add_row(
-                f"{key} ({'N' if key[0] == 'F' else 'C'})", "", _fmt(info["peak_abs"][key])
-            )
+    final, peak = info["final"], info["peak_abs"]
+    for key in dict.fromkeys([*final, *peak]):
+        table.add_row(
+            _label(key),
+            _value(key, final[key]) if key in final else "",
+            _value(key, peak[key]) if key in peak else "",
+        )
+    potential = info.get("peak_abs_potential_V")
+    if potential is not None:
+        key = "peak_abs_potential_V"
+        table.add_row(_label(key, "craft potential"), "", _value(key, potential))
     console.print(table)
+    window = info.get("final_window")
+    if window is not None:
+        worst, tol = window["max_abs_error"], window["tolerance"]
+        errors = ", ".join(
+            f"|{k.rpartition('_')[0]} error| {_fmt(worst[k])} (tolerance {tol[k]:g} "
+            f"{k.rpartition('_')[2]})"
+            for k in tol
+        )
+        verdict = "hold" if window["within"] else "[red]do not hold[/red]"
+        console.print(
+            f"tolerances over the last {window['window_h']:g} h {verdict}: max {errors}",
+            highlight=False,
+        )
     frac = info.get("realizable_fraction")
     if frac is not None:
         console.print(f"charge products realizable at {100 * frac:.1f}% of the samples")
@@ -182,12 +311,14 @@ def reproduce(
                 return
             w = m.window_max_abs
             peak_v = m.peak_abs_V
+            kv = units.unit("potential").symbol
+            shown_v = "n/a" if peak_v is None else f"{units.to_display('potential', peak_v):.3g}"
             console.print(
                 f"[{i + 1}/{n}] [green]{spec.label}[/green] {outcome.wall_s:.1f} s: "
                 f"last {m.window_h:g} h max |theta| {w['theta']:.3g}, |psi| {w['psi']:.3g} rad, "
                 f"|dl12| {w['l12']:.3g}, |dl23| {w['l23']:.3g} m; realizable "
                 f"{100 * m.realizable_fraction:.1f}%; peak |V| "
-                f"{'n/a' if peak_v is None else f'{peak_v / 1e3:.3g} kV'}",
+                f"{shown_v} {kv}",
                 highlight=False,
             )
 
@@ -401,10 +532,12 @@ def list_() -> None:
 
 @app.command()
 def show(name: Annotated[str, typer.Argument(help="built-in scenario name or TOML file")]) -> None:
-    """Print a scenario's complete TOML (defaults filled in), valid as a scenario file."""
+    """Print a scenario's complete TOML (defaults filled in), each key commented with its
+    meaning and unit; valid as a scenario file."""
     from coulomb_formation.scenario import load_scenario
+    from coulomb_formation.scenario.commented import commented_toml
 
-    sys.stdout.write(load_scenario(name).to_toml())
+    sys.stdout.write(commented_toml(load_scenario(name)))
 
 
 def _paper_default(key: str) -> float:
@@ -415,16 +548,37 @@ def _paper_default(key: str) -> float:
     return float(load_scenario("paper").value(key))
 
 
+#: Below this |Q13| (μC²) a value was most likely given in C² (1e-6 μC²: charges of ~1 nC).
+_SMALLEST_Q13 = 1e-6
+
+
 def _member_choice(q13: float | None, min_max: bool, *, required: bool) -> float | None:
+    """The family member asked for: Q13 in SI (C²) from --Q13 in the display unit (μC²), or
+    None for --min-max-charge; UserError for both, neither (when ``required``) or a bad value."""
+    product = units.unit("product").symbol
     if q13 is not None and min_max:
         raise UserError("give --Q13 VALUE or --min-max-charge, not both")
     if required and q13 is None and not min_max:
-        raise UserError("give --Q13 VALUE (C^2) or --min-max-charge")
-    return q13
+        raise UserError(f"give --Q13 VALUE ({product}) or --min-max-charge")
+    if q13 is None:
+        return None
+    if q13 != q13 or q13 in (float("inf"), float("-inf")):
+        raise UserError(f"--Q13: must be a finite number of {product}, got {q13}")
+    if 0 < abs(q13) < _SMALLEST_Q13:
+        raise UserError(
+            f"--Q13: {q13:g} {product} is tiny; the value is in {product} "
+            f"(e.g. --Q13 33.24 for 33.24e-12 C²)"
+        )
+    return units.from_display("product", q13)
 
 
 Q13Option = Annotated[
-    float | None, typer.Option("--Q13", help="the family member with this Q13, C^2")
+    float | None,
+    typer.Option(
+        "--Q13",
+        metavar=units.unit("product").symbol,
+        help=f"the family member with this Q13, in {units.unit('product').symbol}",
+    ),
 ]
 MinMaxOption = Annotated[
     bool,
@@ -440,7 +594,7 @@ def equilibrium(
     mass_kg: Annotated[float | None, typer.Option(help="kg per craft")] = None,
     mean_motion: Annotated[float | None, typer.Option(help="rad/s")] = None,
     debye_length_m: Annotated[float | None, typer.Option(help="m; inf = vacuum")] = None,
-    coulomb_constant: Annotated[float | None, typer.Option(help="N m^2/C^2")] = None,
+    coulomb_constant: Annotated[float | None, typer.Option(help="N m²/C²")] = None,
     radius_m: Annotated[float | None, typer.Option(help="sphere radius, m")] = None,
     configuration: Annotated[
         str, typer.Option(help="radial, along-track or orbit-normal")
@@ -450,8 +604,6 @@ def equilibrium(
     json_: JsonOption = False,
 ) -> None:
     """Charges that hold a static collinear line (defaults: the paper scenario)."""
-    import json
-
     from coulomb_formation.analysis import equilibrium as eqm
     from coulomb_formation.models.collinear import CollinearParams
 
@@ -491,7 +643,7 @@ def equilibrium(
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    shown = {k: (v if np.isfinite(v) else "inf") for k, v in values.items()}  # strict JSON
+    shown = {k: (v if math.isfinite(v) else "inf") for k, v in values.items()}  # strict JSON
     out = eq.as_dict() | {"parameters": shown, "member": "Q13" if choice is not None else "min-max"}
     if json_:
         typer.echo(json.dumps(out, allow_nan=False))
@@ -501,43 +653,44 @@ def equilibrium(
 
 def _print_equilibrium(d: dict) -> None:
     p = d["parameters"]
-    uc2 = 1e12
+    product, charge, potential = (units.unit(k).symbol for k in ("product", "charge", "potential"))
+
+    def uc2(v) -> str:
+        return str(v) if isinstance(v, str) else f"{units.to_display('product', v):.6g}"
+
     console.print(
         f"[bold]{d['configuration']}[/bold] static line, l12 = {d['l12']:g} m, "
         f"l23 = {d['l23']:g} m (m = {p['mass_kg']:g} kg, W = {p['mean_motion']:.8g} rad/s, "
-        f"k_c = {p['coulomb_constant']:g}, lambda = {p['debye_length_m']} m, "
+        f"k_c = {p['coulomb_constant']:g} N m²/C², lambda = {p['debye_length_m']} m, "
         f"R = {p['radius_m']:g} m)"
     )
     fam = d["family"]
     b, v = fam["base"], fam["direction"]
     console.print(
-        f"family (uC^2): (Q12, Q13, Q23) = ({b[0] * uc2:.6g}, 0, {b[2] * uc2:.6g}) "
+        f"family ({product}): (Q12, Q13, Q23) = ({uc2(b[0])}, 0, {uc2(b[2])}) "
         f"+ Q13 ({v[0]:.6g}, 1, {v[2]:.6g})"
     )
-    intervals = " U ".join(f"[{_uc2(lo)}, {_uc2(hi)}]" for lo, hi in fam["realizable_Q13"])
-    console.print(f"realizable for Q13 (uC^2) in {intervals or 'no interval'}")
+    intervals = " U ".join(f"[{uc2(lo)}, {uc2(hi)}]" for lo, hi in fam["realizable_Q13"])
+    console.print(f"realizable for Q13 ({product}) in {intervals or 'no interval'}")
     label = "min-max-charge member" if d["member"] == "min-max" else "member with the given Q13"
     table = Table(title=f"{label}: realizable = {d['realizable']}")
-    for col in ("pair", "product (uC^2)", "force (N, + repulsive)"):
+    for col in ("pair", units.label("product", "product"), "force (N, + repulsive)"):
         table.add_column(col, justify="right")
     for pair in ("12", "13", "23"):
-        table.add_row(pair, f"{d['Q' + pair] * uc2:.6g}", f"{d['F' + pair]:.6g}")
+        table.add_row(pair, uc2(d["Q" + pair]), f"{d['F' + pair]:.6g}")
     console.print(table)
     craft = Table()
-    for col in ("craft", "charge (uC)", "potential (kV)", "shielded potential (kV)"):
+    for col in ("craft", f"charge ({charge})", f"potential ({potential})",
+                f"shielded potential ({potential})"):  # fmt: skip
         craft.add_column(col, justify="right")
     for i in range(3):
         craft.add_row(
             str(i + 1),
-            f"{d[f'q{i + 1}'] * 1e6:.6g}",
-            f"{d['potential_V'][i] / 1e3:.6g}",
-            f"{d['potential_shielded_V'][i] / 1e3:.6g}",
+            f"{units.to_display('charge', d[f'q{i + 1}']):.6g}",
+            f"{units.to_display('potential', d['potential_V'][i]):.6g}",
+            f"{units.to_display('potential', d['potential_shielded_V'][i]):.6g}",
         )
     console.print(craft)
-
-
-def _uc2(v) -> str:
-    return str(v) if isinstance(v, str) else f"{v * 1e12:.6g}"
 
 
 @app.command()
@@ -549,8 +702,6 @@ def modes(
     json_: JsonOption = False,
 ) -> None:
     """Linear modes of both models at the scenario's target, equilibrium charges held."""
-    import json
-
     from coulomb_formation.analysis.linear import scenario_modes
     from coulomb_formation.scenario import load_scenario
 
@@ -566,7 +717,8 @@ def modes(
     eq = result.equilibrium
     console.print(
         f"{sc.name}: {eq.configuration} line l12 = {eq.state[2]:g} m, l23 = {eq.state[3]:g} m, "
-        f"charges (uC) {', '.join(f'{q * 1e6:.4g}' for q in eq.charges)} held constant; "
+        f"charges ({units.unit('charge').symbol}) "
+        f"{', '.join(f'{q:.4g}' for q in units.to_display('charge', eq.charges))} held constant; "
         f"W = {sc.orbit.mean_motion:.8g} rad/s"
     )
     _print_modes("reduced (paper) model", result.reduced)
@@ -585,7 +737,7 @@ def _print_modes(title: str, modes) -> None:
         if lam.imag < 0:
             continue  # conjugate pairs shown once
         text = f"{lam.real:+.4f} ± {lam.imag:.4f}i" if lam.imag > 0 else f"{lam.real:+.4f}"
-        period = f"{m.period_h:.3f}" if np.isfinite(m.period_h) else "-"
+        period = f"{m.period_h:.3f}" if math.isfinite(m.period_h) else "-"
         table.add_row(
             text, period, m.name, f"{m.share:.2f}", "[red]unstable[/red]" if m.unstable else ""
         )
@@ -603,7 +755,7 @@ def _parse_voltages(text: str, n_craft: int) -> list[float]:
             raise UserError(
                 f"--voltages: {p!r} is not a number (give V1,V2,... in volts)"
             ) from None
-        if not np.isfinite(v):
+        if not math.isfinite(v):
             raise UserError(f"--voltages: {p!r} is not a finite number")
         values.append(v)
     if len(values) != n_craft:
@@ -625,8 +777,6 @@ def electrostatics(
 ) -> None:
     """Sphere charges, forces and torques of the craft at the scenario's initial positions, held
     at the given potentials (multi-sphere method, docs/physics.md#electrostatics; Hill axes)."""
-    import json
-
     from coulomb_formation.physics.electrostatics import solve_electrostatics
     from coulomb_formation.scenario import load_scenario
     from coulomb_formation.simulation import assemble
@@ -640,6 +790,7 @@ def electrostatics(
     assert loop.layout is not None
     p = loop.plant_params()
     import jax.numpy as jnp
+    import numpy as np
 
     out = solve_electrostatics(
         jnp.asarray(a.x0)[:, :3],
@@ -667,17 +818,25 @@ def electrostatics(
     console.print(
         f"{sc.name}: {sc.n_craft} craft at their initial positions, Hill axes (x radial, y "
         f"along-track, z orbit normal); Debye length {lam:g} m, k_c = "
-        f"{float(p.coulomb_constant):.10g} N m^2/C^2"
+        f"{float(p.coulomb_constant):.10g} N m²/C²"
     )
     table = Table()
-    for col in ("craft", "V (kV)", "sphere charges (μC)", "Q (μC)", "force (N)", "torque (N m)"):
+    columns = (
+        "craft",
+        units.label("V", "potential"),
+        units.label("sphere charges", "charge"),
+        units.label("Q", "charge"),
+        units.label("force", "force"),
+        units.label("torque", "torque"),
+    )
+    for col in columns:
         table.add_column(col, justify="right")
     for c in range(sc.n_craft):
         table.add_row(
             str(c + 1),
-            f"{v[c] / 1e3:.6g}",
-            ", ".join(f"{x * 1e6:.6g}" for x in result["charges_C"][c]),
-            f"{sum(result['charges_C'][c]) * 1e6:.6g}",
+            f"{units.to_display('potential', v[c]):.6g}",
+            ", ".join(f"{x:.6g}" for x in units.to_display("charge", result["charges_C"][c])),
+            f"{units.to_display('charge', sum(result['charges_C'][c])):.6g}",
             "(" + ", ".join(f"{x:.4g}" for x in result["forces_N"][c]) + ")",
             "(" + ", ".join(f"{x:.4g}" for x in result["torques_Nm"][c]) + ")",
         )

@@ -13,10 +13,8 @@ program that imports it keeps its own JAX settings.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
-
-import jax
-from jax.experimental.compilation_cache import compilation_cache
 
 ENV = "COULOMB_FORMATION_CACHE"
 
@@ -36,13 +34,20 @@ def cache_dir(environ=os.environ) -> Path | None:
 
 
 def enable_compilation_cache() -> Path | None:
-    """Point JAX's persistent compilation cache at `cache_dir` (also for spawned worker
-    processes, through JAX's environment variable); the folder used, or None."""
+    """Point JAX's persistent compilation cache at `cache_dir` through JAX's environment
+    variables (read when JAX is imported, here or in spawned worker processes; JAX is not
+    imported for it), and through its config when JAX is already imported; the folder used, or
+    None."""
     path = cache_dir()
     if path is None:
         return None
     os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path)
     os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = str(MIN_COMPILE_TIME_S)
+    if "jax" not in sys.modules:
+        return path
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
+
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_TIME_S)
     # Programs compiled at import time made JAX decide "no cache" once and for all: ask again.

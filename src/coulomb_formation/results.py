@@ -17,14 +17,19 @@ import shutil
 import signal
 import tempfile
 import threading
+import tomllib
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
 
+from coulomb_formation import provenance
 from coulomb_formation.errors import OutputExistsError, UserError
+
+if TYPE_CHECKING:
+    from coulomb_formation.scenario import Scenario
 
 #: What a run writes into its folder; any of them present means the folder holds results.
 RESULT_NAMES = ("result.nc", "summary.json", "report.html", "figures")
@@ -38,27 +43,59 @@ def _num(x) -> float | None:
     return x if np.isfinite(x) else None
 
 
-def summary(ds: xr.Dataset) -> dict[str, Any]:
-    """The run's key numbers (SI): final state and products, peaks, realizability, wall time."""
+#: Unit symbols of result.nc (``units`` attributes) as they appear in a JSON key name.
+_KEY_UNITS = {"C^2": "C2", "N m": "Nm", "m/s": "mps", "rad/s": "radps"}
+
+
+def si_key(ds: xr.Dataset, name: str) -> str:
+    """The summary.json key of variable ``name``: the name and its SI unit (``l12_m``,
+    ``Q12_C2``, ``theta_rad``, ``q1_C``)."""
+    unit = str(ds[name].attrs.get("units", "1"))
+    return name if unit == "1" else f"{name}_{_KEY_UNITS.get(unit, unit)}"
+
+
+def summary(ds: xr.Dataset, scenario: Scenario | None = None) -> dict[str, Any]:
+    """The run's key numbers, SI with the unit in every key name: final state and products,
+    peaks, peak sphere potential, the final-window check of the scenario's tolerances
+    (`reporting.metrics.final_window`), realizability, the ``--set`` overrides (attribute
+    ``scenario_overrides``), wall time and `provenance`.
+
+    ``scenario``: the run's scenario (default: the one in ``ds.attrs["scenario_toml"]``; the
+    scenario-dependent numbers are left out when there is none).
+    """
+    from coulomb_formation.reporting import metrics
+
     last = ds.isel(time=-1)
     peak = {
-        k: _num(np.nanmax(np.abs(ds[k].values))) if np.isfinite(ds[k].values).any() else None
+        si_key(ds, k): _num(np.nanmax(np.abs(ds[k].values)))
+        if np.isfinite(ds[k].values).any()
+        else None
         for k in PEAK_KEYS
         if k in ds
     }
+    if scenario is None and isinstance(ds.attrs.get("scenario_toml"), str):
+        from coulomb_formation.scenario import validate_scenario
+
+        scenario = validate_scenario(tomllib.loads(ds.attrs["scenario_toml"]))
     out: dict[str, Any] = {
         "scenario": ds.attrs.get("scenario"),
         "model": ds.attrs.get("model"),
         "controller": ds.attrs.get("controller"),
+        "overrides": json.loads(ds.attrs.get("scenario_overrides", "[]")),
         "duration_s": float(ds["time"].values[-1]),
-        "final": {k: _num(last[k]) for k in FINAL_KEYS if k in ds},
+        "final": {si_key(ds, k): _num(last[k]) for k in FINAL_KEYS if k in ds},
         "realizable_fraction": float(np.mean(ds["realizable"].values))
         if "realizable" in ds
         else None,
         "peak_abs": peak,
+        "peak_abs_potential_V": None
+        if scenario is None
+        else metrics.peak_abs_potential_V(ds, scenario),
+        "final_window": None if scenario is None else metrics.final_window(ds, scenario),
         "wall_time_s": ds.attrs.get("wall_time_s"),
         "solver_steps": ds.attrs.get("solver_steps"),
         "version": ds.attrs.get("coulomb_formation_version"),
+        "provenance": provenance.from_attributes(ds.attrs),
         "status": ds.attrs.get("status", "completed"),
         "fault": _fault_record(ds),
     }
@@ -215,10 +252,11 @@ def write_run(
     figures: Callable[[xr.Dataset, Path], Any] | None = None,
     report: Callable[[xr.Dataset, dict[str, Any]], str] | None = None,
     force: bool = False,
+    scenario: Scenario | None = None,
 ) -> dict[str, Any]:
     """result.nc, summary.json, report.html (the text of ``report(ds, summary)``) and
     figures/ (``figures(ds, path)`` writes them there) in ``folder``, all or nothing; returns
-    the summary.
+    the summary (`summary` of ``ds`` and its ``scenario``).
 
     OutputExistsError if ``folder`` already holds results and not ``force``.
     """
@@ -228,7 +266,7 @@ def write_run(
     stage = Path(tempfile.mkdtemp(dir=folder, prefix=".staging-"))
     try:
         write_dataset(ds, stage / "result.nc")
-        info = summary(ds)
+        info = summary(ds, scenario)
         write_json(info, stage / "summary.json")
         if report is not None:
             text = report(ds, info)

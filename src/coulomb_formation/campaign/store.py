@@ -20,7 +20,7 @@ import jax
 import numpy as np
 import xarray as xr
 
-from coulomb_formation import __version__
+from coulomb_formation import provenance
 from coulomb_formation.campaign.batch import (
     STATUS_FAILED,
     STATUS_OK,
@@ -149,7 +149,7 @@ def create_store(path: Path, plan: Plan, seed: int, n_runs: int) -> None:
         scenario=plan.scenario.name,
         model=plan.scenario.formation.model,
         controller=plan.scenario.controller.name,
-        coulomb_formation_version=__version__,
+        **provenance.attributes(),
         seed=int(seed),
         runs=int(n_runs),
         dispersed_keys=list(plan.keys),

@@ -64,7 +64,9 @@ class FormationKeepingSettings(LengthLoopSettings):
     c: float = pydantic.Field(default=2e-3, gt=0, description="surface slope, 1/s")
     xi: float = pydantic.Field(default=4e-6, gt=0, description="switching gain, m/s^2")
     delta: float = pydantic.Field(default=3e-5, gt=0, description="boundary layer, m/s")
-    disturbance_known: bool = False
+    disturbance_known: bool = pydantic.Field(
+        default=False, description="feed the disturbance model forward (d_hat = d)"
+    )
     kappa_psi: float = pydantic.Field(default=1.5, ge=0, description="in-plane damping gain")
     kappa_theta: float = pydantic.Field(
         default=0.3, ge=0, description="largest out-of-plane size modulation, ln L2"

@@ -30,7 +30,9 @@ class PaperSMCSettings(pydantic.BaseModel):
     xi: Gain4 = pydantic.Field(
         default=[0.002, 0.002, 0.001, 0.001], description="switching gain, rad/s^2 or m/s^2"
     )
-    delta: Gain4 = pydantic.Field(default=0.005, description="boundary-layer thickness")
+    delta: Gain4 = pydantic.Field(
+        default=0.005, description="boundary-layer thickness on s = e' + c e, rad/s or m/s"
+    )
     disturbance_known: bool = pydantic.Field(
         default=True, description="d_hat = d (paper Eq. 19) if true, else d_hat = 0"
     )

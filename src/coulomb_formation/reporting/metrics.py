@@ -88,14 +88,74 @@ def nanmax_abs(a: Any) -> float | None:
     return float(np.nanmax(np.abs(a))) if np.isfinite(a).any() else None
 
 
+REDUCED_ERRORS = ("theta", "psi", "l12", "l23")
+
+
+def reduced_errors(ds: xr.Dataset, sc: Scenario) -> dict[str, np.ndarray]:
+    """theta - theta_d, psi - psi_d (rad), l12 - l12_d, l23 - l23_d (m) over the run."""
+    return {k: ds[k].values - getattr(sc.target, k) for k in REDUCED_ERRORS}
+
+
+def final_window(ds: xr.Dataset, sc: Scenario) -> dict[str, Any] | None:
+    """Whether the scenario's tolerances (``campaign.angle_tol_rad`` on theta, psi,
+    ``campaign.length_tol_m`` on l12, l23) hold over the final window: `window_max_abs` of each
+    error over the last `WINDOW_H` (clipped to the run), the definition of the reproduction
+    report and the keeping tables. None for a run without the reduced state (not 3 craft).
+
+    {"window_h", "max_abs_error": {"theta_rad", "psi_rad", "l12_m", "l23_m"}, "tolerance":
+    {same keys}, "within": bool} (a NaN error is outside).
+    """
+    if not all(k in ds for k in REDUCED_ERRORS):
+        return None
+    t = ds["time"].values
+    tol = {
+        "theta_rad": sc.campaign.angle_tol_rad,
+        "psi_rad": sc.campaign.angle_tol_rad,
+        "l12_m": sc.campaign.length_tol_m,
+        "l23_m": sc.campaign.length_tol_m,
+    }
+    errors = reduced_errors(ds, sc)
+    worst = {key: window_max_abs(ds, errors[key.rpartition("_")[0]]) for key in tol}
+    return {
+        "window_h": min(WINDOW_H, float(t[-1]) / 3600.0),
+        "max_abs_error": {k: None if math.isnan(v) else v for k, v in worst.items()},
+        "tolerance": tol,
+        "within": all(worst[k] <= tol[k] for k in tol),  # NaN <= x is False
+    }
+
+
+def peak_abs_potential_V(ds: xr.Dataset, sc: Scenario) -> float | None:
+    """The largest |craft potential| of the run, V: the simulated potentials where the run has
+    them (``actuation.kind = "potential"``), else the isolated-sphere potential of each craft's
+    charge, V = k_c q / (R (1 + R/lambda)) (physics/coulomb.py `sphere_potential`; the
+    scenario's radius per craft). None where neither is known (craft of several spheres without
+    simulated potentials) or no value is finite."""
+    if "potential" in ds:
+        return nanmax_abs(ds["potential"].values)
+    from coulomb_formation.scenario.schema import craft_spheres
+
+    layouts = craft_spheres(sc)
+    if any(len(s) != 1 or any(s[0][0]) for _, s in layouts):
+        return None
+    radii = np.array([s[0][1] for _, s in layouts])
+    if "charge" in ds:
+        q = ds["charge"].transpose(..., "craft").values
+    elif all(f"q{i}" in ds for i in (1, 2, 3)):
+        q = np.stack([ds[f"q{i}"].values for i in (1, 2, 3)], axis=-1)
+    else:
+        return None
+    lam, kc = sc.physics.debye_length_m, sc.physics.coulomb_constant
+    return nanmax_abs(np.asarray(sphere_potential(q, radii, lam, kc)))
+
+
 @dataclass
 class RunMetrics:
     """The numbers of one run of the reduced states (SI units; times in s unless _h).
 
     settling_s: `settling_time_in_band_s` of theta, psi, l12, l23 (bands `ANGLE_BAND_RAD`,
     `LENGTH_BAND_M`); at: {t_h: {quantity: value at t_h or None}}; window_max_abs: max |error|
-    over the last `WINDOW_H` (``window_h`` once clipped); peaks of |q|, of the sphere potential
-    (the scenario's radius, Debye length and k_c) and of |Q|; realizable_fraction,
+    over the last `WINDOW_H` (``window_h`` once clipped); peaks of |q|, of the craft potential
+    (`peak_abs_potential_V`) and of |Q|; realizable_fraction,
     within_limits_fraction (realizable and |q| within the sphere limit); first_unrealizable_s,
     failed_at_s (first non-finite state); final products and forces; wall_s.
     """
@@ -123,15 +183,9 @@ class RunMetrics:
 def run_metrics(ds: xr.Dataset, sc: Scenario, *, at_h: tuple[float, ...] = ()) -> RunMetrics:
     """`RunMetrics` of the run ``ds`` of scenario ``sc``, with the values at the times ``at_h``
     (hours)."""
-    info = summary(ds)
+    info = summary(ds, sc)
     t = ds["time"].values
-    tgt = sc.target
-    errors = {
-        "theta": ds["theta"].values - tgt.theta,
-        "psi": ds["psi"].values - tgt.psi,
-        "l12": ds["l12"].values - tgt.l12,
-        "l23": ds["l23"].values - tgt.l23,
-    }
+    errors = reduced_errors(ds, sc)
     bands = {
         "theta": ANGLE_BAND_RAD,
         "psi": ANGLE_BAND_RAD,
@@ -142,7 +196,6 @@ def run_metrics(ds: xr.Dataset, sc: Scenario, *, at_h: tuple[float, ...] = ()) -
     finite = np.all(np.isfinite(states), axis=-1)
     q = np.stack([ds[f"q{i}"].values for i in (1, 2, 3)], axis=-1)
     radius, lam, kc = sc.formation.radius_m, sc.physics.debye_length_m, sc.physics.coulomb_constant
-    v = np.asarray(sphere_potential(q, radius, lam, kc))
     q_max = allocation.sphere_charge_limit(radius, sc.formation.max_potential_V, lam, kc)
     realizable = ds["realizable"].values.astype(bool)
     within = realizable & np.all(np.abs(q) <= float(q_max) * (1 + 1e-9), axis=-1)
@@ -155,7 +208,7 @@ def run_metrics(ds: xr.Dataset, sc: Scenario, *, at_h: tuple[float, ...] = ()) -
         window_max_abs={k: window_max_abs(ds, e) for k, e in errors.items()},
         window_h=min(WINDOW_H, float(t[-1]) / 3600.0),
         peak_abs_q_C=nanmax_abs(q),
-        peak_abs_V=nanmax_abs(v),
+        peak_abs_V=info["peak_abs_potential_V"],
         peak_abs_Q_C2=nanmax_abs(np.stack([ds[k].values for k in ("Q12", "Q13", "Q23")])),
         realizable_fraction=info["realizable_fraction"],
         within_limits_fraction=float(np.mean(within)),

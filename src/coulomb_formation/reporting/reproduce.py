@@ -28,6 +28,7 @@ import numpy as np
 import plotly.graph_objects as go
 import xarray as xr
 
+from coulomb_formation import provenance
 from coulomb_formation.analysis.paper_check import (
     PAPER,
     UC2,
@@ -42,6 +43,7 @@ from coulomb_formation.analysis.paper_check import (
 from coulomb_formation.constants import GEO_MEAN_MOTION
 from coulomb_formation.physics.coulomb import sphere_potential
 from coulomb_formation.reporting import html as h
+from coulomb_formation.reporting import units
 from coulomb_formation.reporting.figures import overlay_figure, paper_figures
 from coulomb_formation.reporting.html import write_page
 from coulomb_formation.reporting.metrics import (
@@ -181,8 +183,14 @@ def _triple(v, scale: float = 1.0, digits: int = 4) -> str:
     return ", ".join(fmt(float(x) / scale, digits) for x in v)
 
 
+#: The display units (`reporting.units`) of the report's charge products and charges.
+_UC2 = units.unit("product").symbol
+_UC = units.unit("charge").symbol
+
+
 def _kv(v) -> str:
-    return ", ".join(fmt(float(x) / 1e3, 3) for x in v) + " kV"
+    shown = ", ".join(fmt(units.to_display("potential", float(x)), 3) for x in v)
+    return f"{shown} {units.unit('potential').symbol}"
 
 
 def _row(*cells: Any) -> str:
@@ -378,6 +386,7 @@ def _shortened(duration_h: float) -> str:
 
 def _introduction(duration_h: float | None) -> list[str]:
     lines = ["# Reproducing Shi et al. (2017) with coulomb-formation", "", INTRODUCTION]
+    lines += ["", f"Made by {provenance.line()}."]
     if duration_h is not None:
         lines += ["", f"**{_shortened(duration_h)}**"]
     return [*lines, ""]
@@ -452,18 +461,19 @@ def _claims(
             Claim(
                 "3",
                 "Final charge products",
-                f"final products Q12 = {q_paper[0]}, Q13 = +{q_paper[1]}, Q23 = {q_paper[2]} uC^2",
-                f"run's final (t = {pm.duration_h:g} h): ({_triple(fp, UC2)}) uC^2; "
+                f"final products Q12 = {q_paper[0]}, Q13 = +{q_paper[1]}, "
+                f"Q23 = {q_paper[2]} {_UC2}",
+                f"run's final (t = {pm.duration_h:g} h): ({_triple(fp, UC2)}) {_UC2}; "
                 + (
-                    f"realizable; charges ({_triple(pfp.charges_C, 1e-6)}) uC; potentials at "
+                    f"realizable; charges ({_triple(pfp.charges_C, 1e-6)}) {_UC}; potentials at "
                     f"R = {r_paper:g} m: {_kv(pfp.potentials_V[r_paper])}, at R = {r_alt:g} m: "
                     f"{_kv(pfp.potentials_V[r_alt])}"
                     if pfp.realizable
                     else "not realizable (Q12 Q13 Q23 < 0): no real charges give them"
                 )
                 + f". Static family at {l12:g}/{l23:g} m: minimum-norm member "
-                f"({_triple(st.min_norm_products, UC2)}) uC^2, min-max-charge member "
-                f"({_triple(st.min_max.products, UC2)}) uC^2 (table below)",
+                f"({_triple(st.min_norm_products, UC2)}) {_UC2}, min-max-charge member "
+                f"({_triple(st.min_max.products, UC2)}) {_UC2} (table below)",
             )
         )
     else:
@@ -478,7 +488,7 @@ def _claims(
             f"accelerations ({_triple(st.residual_m_s2, 1, 3)}) m/s^2, against a "
             f"gravity-gradient demand of ({_triple(st.gravity_gradient_m_s2, 1, 3)}) m/s^2; "
             f"realizable: {st.paper_realizable}; charges ({_triple(st.paper_charges_C, 1e-6)}) "
-            f"uC; potentials {_kv(st.paper_potentials_V[r_paper])} at R = {r_paper:g} m, "
+            f"{_UC}; potentials {_kv(st.paper_potentials_V[r_paper])} at R = {r_paper:g} m, "
             f"{_kv(st.paper_potentials_V[r_alt])} at R = {r_alt:g} m (table below)",
         )
     )
@@ -490,8 +500,8 @@ def _claims(
                 "Peak charges",
                 "(peak charges not stated)",
                 f"peak |Q| = {fmt(None if pm.peak_abs_Q_C2 is None else pm.peak_abs_Q_C2 / UC2)} "
-                f"uC^2; peak |q| over realizable samples = "
-                f"{fmt(None if q_pk is None else q_pk / 1e-6)} uC, i.e. "
+                f"{_UC2}; peak |q| over realizable samples = "
+                f"{fmt(None if q_pk is None else q_pk / 1e-6)} {_UC}, i.e. "
                 f"{fmt(None if v_pk is None else v_pk / 1e3)} kV on the R = {r_paper:g} m "
                 "sphere (realistic potentials: tens of kV)",
             )
@@ -513,7 +523,7 @@ def _claims(
         finding6 = (
             f"that is the Moon's mean motion; GEO is {GEO_MEAN_MOTION:g} rad/s (ratio "
             f"{ratio:.2f}). With the printed Omega (`paper-printed-omega`): final products "
-            f"({_triple(mo.final_products, UC2)}) uC^2 (GEO: "
+            f"({_triple(mo.final_products, UC2)}) {_UC2} (GEO: "
             f"({_triple(pm.final_products, UC2)})); max |theta|, |psi| over the last "
             f"{mo.window_h:g} h = {fmt(mo.window_max_abs['theta'])}, "
             f"{fmt(mo.window_max_abs['psi'])} rad; length settling l12 "
@@ -564,7 +574,7 @@ def _static_intro(analysis: PaperAnalysis) -> str:
     return (
         "At rest (theta = psi = 0, all rates zero) the two length equations fix the products up "
         "to one free parameter (Q13): u(Q13) = base + Q13 direction, base = "
-        f"({_triple(st.family_base, UC2)}) uC^2, direction = ({_triple(st.family_direction)})."
+        f"({_triple(st.family_base, UC2)}) {_UC2}, direction = ({_triple(st.family_direction)})."
     )
 
 
@@ -575,7 +585,7 @@ def _static_table(
     r_paper, r_alt = nominal.radii_m
     sc = _paper_scenario(outcomes, nominal)
     lam, kc = sc.physics.debye_length_m, sc.physics.coulomb_constant
-    header = ("member", "Q12, Q13, Q23 (uC^2)", "realizable", "charges (uC)",
+    header = ("member", f"Q12, Q13, Q23 ({_UC2})", "realizable", f"charges ({_UC})",
               f"potentials (R = {r_paper:g} m)", f"potentials (R = {r_alt:g} m)",
               "forces (N)")  # fmt: skip
     rows: list[tuple[Any, ...]] = [
@@ -722,7 +732,7 @@ def _html(
     """report.html: each claim beside the software's number and its interactive plot, the
     keeping comparison with the controllers toggled from the legend, the tables."""
     figures = _claim_figures(outcomes, nominal)
-    lead = h.paragraph(HTML_INTRODUCTION)
+    lead = h.paragraph(HTML_INTRODUCTION) + h.paragraph(f"Made by {provenance.line()}.")
     if duration_h is not None:
         lead += f"<p><strong>{escape(_shortened(duration_h))}</strong></p>"
     sections = [

@@ -19,7 +19,6 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field
 
 from coulomb_formation.constants import COULOMB_CONSTANT_CODATA, GEO_MEAN_MOTION, MU_EARTH
-from coulomb_formation.physics.electrostatics import craft_extents_m, layout_problems
 from coulomb_formation.scenario.keys import KeyPathError, get_key
 from coulomb_formation.scenario.messages import ScenarioError, format_errors
 
@@ -35,7 +34,9 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 class Orbit(_Section):
     """Circular reference orbit: mean_motion, or radius_m (then W = sqrt(MU_EARTH / r^3))."""
 
-    mean_motion: PositiveFinite = Field(GEO_MEAN_MOTION, description="rad/s")
+    mean_motion: PositiveFinite = Field(
+        GEO_MEAN_MOTION, description="mean motion W of the reference orbit, rad/s"
+    )
     radius_m: PositiveFinite | None = Field(
         None, description="orbit radius, m; alternative to mean_motion (mu = 3.986004418e14)"
     )
@@ -89,6 +90,8 @@ Spheres = Annotated[list[Sphere], Field(min_length=1)]
 
 
 class Formation(_Section):
+    """The craft: the model that moves them, their mass, spheres and potential limit."""
+
     model: Literal["collinear", "cartesian"] = Field(
         "collinear",
         description="collinear: the paper's reduced model; cartesian: N free craft (truth model)",
@@ -137,7 +140,11 @@ class Actuation(_Section):
     loop of time constant ``loop_time_constant_s``. Cartesian model only.
     """
 
-    kind: Literal["charge", "potential"] = "charge"
+    kind: Literal["charge", "potential"] = Field(
+        "charge",
+        description="charge: the craft carry the law's charges; potential: emitters hold "
+        "potential commands (cartesian model)",
+    )
     max_current_A: NonNegative | Annotated[list[NonNegative], Field(min_length=1)] = Field(
         math.inf, description="emitter current limit, A, one for all or one per craft; inf: none"
     )
@@ -168,8 +175,8 @@ class Plasma(_Section):
     "combined" with the ions.
     """
 
-    electron_density_m3: NonNegativeFinite
-    electron_temperature_eV: PositiveFinite
+    electron_density_m3: NonNegativeFinite = Field(description="electron density, m^-3")
+    electron_temperature_eV: PositiveFinite = Field(description="electron temperature, eV")
     ion_density_m3: NonNegativeFinite | None = Field(
         None, description="m^-3; default electron_density_m3"
     )
@@ -180,10 +187,16 @@ class Plasma(_Section):
     photo_current_A_m2: NonNegativeFinite = Field(
         2e-5, description="photoelectron current density of a sunlit surface, A/m^2"
     )
-    photo_temperature_eV: PositiveFinite = 2.0
-    sunlight: Literal["always", "never", "equinox"] = "always"
-    sun_angle_rad: Finite = 0.0
-    debye: Literal["electron", "combined"] = "electron"
+    photo_temperature_eV: PositiveFinite = Field(2.0, description="photoelectron temperature, eV")
+    sunlight: Literal["always", "never", "equinox"] = Field(
+        "always", description="when the craft are lit: always, never, equinox (Earth shadow)"
+    )
+    sun_angle_rad: Finite = Field(
+        0.0, description="Sun direction at t = 0 in the orbit plane, from Hill +x toward +y, rad"
+    )
+    debye: Literal["electron", "combined"] = Field(
+        "electron", description="Debye length of the electrons, or combined with the ions"
+    )
 
     def model(self):
         """The `physics.plasma.Plasma` pytree of these values."""
@@ -206,17 +219,23 @@ class Plasma(_Section):
         return float(debye_length(self.model(), self.debye))
 
 
-class ReducedState(_Section):
-    """theta, psi (rad), l12, l23 (m) and their rates."""
+_THETA = "out-of-plane angle of the line (from the orbit plane), rad"
+_PSI = "in-plane angle of the line from the radial direction, rad"
+_L12 = "distance of craft 1 and 2, m"
+_L23 = "distance of craft 2 and 3, m"
 
-    theta: Finite = 0.0
-    psi: Finite = 0.0
-    l12: PositiveFinite = 40.0
-    l23: PositiveFinite = 30.0
-    theta_dot: Finite = 0.0
-    psi_dot: Finite = 0.0
-    l12_dot: Finite = 0.0
-    l23_dot: Finite = 0.0
+
+class ReducedState(_Section):
+    """The initial state: theta, psi (rad), l12, l23 (m) and their rates."""
+
+    theta: Finite = Field(0.0, description=_THETA)
+    psi: Finite = Field(0.0, description=_PSI)
+    l12: PositiveFinite = Field(40.0, description=_L12)
+    l23: PositiveFinite = Field(30.0, description=_L23)
+    theta_dot: Finite = Field(0.0, description="rate of theta, rad/s")
+    psi_dot: Finite = Field(0.0, description="rate of psi, rad/s")
+    l12_dot: Finite = Field(0.0, description="rate of l12, m/s")
+    l23_dot: Finite = Field(0.0, description="rate of l23, m/s")
 
     def as_list(self) -> list[float]:
         return [getattr(self, k) for k in type(self).model_fields]
@@ -225,10 +244,10 @@ class ReducedState(_Section):
 class Target(_Section):
     """The static target configuration X_d."""
 
-    theta: Finite = 0.0
-    psi: Finite = 0.0
-    l12: PositiveFinite = 40.0
-    l23: PositiveFinite = 30.0
+    theta: Finite = Field(0.0, description=_THETA)
+    psi: Finite = Field(0.0, description=_PSI)
+    l12: PositiveFinite = Field(40.0, description=_L12)
+    l23: PositiveFinite = Field(30.0, description=_L23)
 
     def as_list(self) -> list[float]:
         return [self.theta, self.psi, self.l12, self.l23]
@@ -238,7 +257,10 @@ class Controller(BaseModel):
     """``name`` of a registered controller; the other keys are that controller's settings."""
 
     model_config = ConfigDict(extra="allow")
-    name: str = "paper-smc"
+    name: str = Field(
+        "paper-smc",
+        description="a registered controller (paper-smc, smc-realizable, formation-keeping, ...)",
+    )
     sample_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
         0.0, description="zero-order-hold sampling period of the controller, s; 0 = continuous"
     )
@@ -248,15 +270,20 @@ class Controller(BaseModel):
 
 
 class PaperDisturbanceSpec(_Section):
-    kind: Literal["paper"] = "paper"
+    """The paper's disturbance on the length equations: a1 sin(w1 t) on l12, a2 sin(w2 t) on
+    l23 (paper Section 3; models/disturbance.py)."""
+
+    kind: Literal["paper"] = Field("paper", description="paper (the disturbance) or none")
     a1: Finite = Field(1.76e-6, description="amplitude on l12, m/s^2")
-    w1: Finite = Field(1.3905e-5, description="rad/s")
+    w1: Finite = Field(1.3905e-5, description="angular frequency on l12, rad/s")
     a2: Finite = Field(2.33e-6, description="amplitude on l23, m/s^2")
-    w2: Finite = Field(3.4327e-5, description="rad/s")
+    w2: Finite = Field(3.4327e-5, description="angular frequency on l23, rad/s")
 
 
 class NoDisturbanceSpec(_Section):
-    kind: Literal["none"] = "none"
+    """No disturbance."""
+
+    kind: Literal["none"] = Field("none", description="paper (the disturbance) or none")
 
 
 DisturbanceSpec = Annotated[PaperDisturbanceSpec | NoDisturbanceSpec, Field(discriminator="kind")]
@@ -265,10 +292,14 @@ DisturbanceSpec = Annotated[PaperDisturbanceSpec | NoDisturbanceSpec, Field(disc
 class Solver(_Section):
     """Integrator settings (diffrax). Defaults chosen by benchmarks/solvers.py."""
 
-    method: Literal["tsit5", "dopri5", "dopri8", "kvaerno5"] = "tsit5"
-    rtol: PositiveFinite = 1e-9
-    atol: PositiveFinite = 1e-12
-    max_steps: Annotated[int, Field(gt=0)] = 200_000
+    method: Literal["tsit5", "dopri5", "dopri8", "kvaerno5"] = Field(
+        "tsit5", description="diffrax method: tsit5, dopri5, dopri8 or kvaerno5"
+    )
+    rtol: PositiveFinite = Field(1e-9, description="relative tolerance of the step control")
+    atol: PositiveFinite = Field(1e-12, description="absolute tolerance (SI units of the state)")
+    max_steps: Annotated[int, Field(gt=0)] = Field(
+        200_000, description="most steps of one run (more: a solver fault)"
+    )
     min_step_s: PositiveFinite = Field(
         1e-6, description="a step size below this ends the run as a fault (dt_min), s"
     )
@@ -360,14 +391,24 @@ class Campaign(_Section):
     |theta - theta_d|, |psi - psi_d| <= angle_tol_rad.
     """
 
-    integrator: Literal["auto", "fixed", "exponential", "adaptive"] = "auto"
-    method: Literal["bosh3", "tsit5", "dopri5", "ralston", "heun"] = "bosh3"
-    dt_s: PositiveFinite | None = None
-    start_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1200.0
-    start_dt_s: PositiveFinite | None = None
-    batch_size: Annotated[int, Field(gt=0)] = 500
-    length_tol_m: PositiveFinite = 0.01
-    angle_tol_rad: PositiveFinite = 0.01
+    integrator: Literal["auto", "fixed", "exponential", "adaptive"] = Field(
+        "auto", description="auto, fixed, exponential or adaptive (docs/monte-carlo.md)"
+    )
+    method: Literal["bosh3", "tsit5", "dopri5", "ralston", "heun"] = Field(
+        "bosh3", description="explicit Runge-Kutta method of the fixed grid"
+    )
+    dt_s: PositiveFinite | None = Field(None, description="step of the fixed grid after start_s, s")
+    start_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
+        1200.0, description="length of the initial transient on the finer start_dt_s grid, s"
+    )
+    start_dt_s: PositiveFinite | None = Field(None, description="step during start_s, s")
+    batch_size: Annotated[int, Field(gt=0)] = Field(500, description="runs per compiled batch")
+    length_tol_m: PositiveFinite = Field(
+        0.01, description="tolerance on |l12 - l12_d|, |l23 - l23_d|, m"
+    )
+    angle_tol_rad: PositiveFinite = Field(
+        0.01, description="tolerance on |theta - theta_d|, |psi - psi_d|, rad"
+    )
     error_angle_rad: PositiveFinite = Field(
         1e-5, description="accuracy of every run stored ok: angles, rad"
     )
@@ -377,10 +418,10 @@ class Campaign(_Section):
 
 
 class Scenario(_Section):
-    name: str
-    description: str = ""
-    duration_h: PositiveFinite
-    output_dt_s: PositiveFinite = 60.0
+    name: str = Field(description="scenario name (default: the file's name)")
+    description: str = Field("", description="one line, shown by coulomb list")
+    duration_h: PositiveFinite = Field(description="simulated time, h")
+    output_dt_s: PositiveFinite = Field(60.0, description="output sampling interval, s")
     orbit: Orbit = Orbit()
     physics: Physics = Physics()
     formation: Formation = Formation()
@@ -440,6 +481,8 @@ class Scenario(_Section):
         if layered and not cartesian:
             key = "formation.spheres" if self.formation.spheres is not None else "craft.spheres"
             problems.append(f"{key}: sphere layouts need formation.model = 'cartesian'")
+        from coulomb_formation.physics.electrostatics import layout_problems
+
         layouts = craft_spheres(self)
         for index, k, msg in layout_problems([spheres for _, spheres in layouts]):
             where = layouts[index][0] if k is None else f"{layouts[index][0]}[{k}]"
@@ -707,6 +750,8 @@ def contact_distances_m(scenario: Scenario) -> dict[tuple[int, int], float]:
     """Contact distance of each craft pair (i, j), 1-based, m: max(limits.min_distance_m,
     e_i + e_j), e_c = max_k (|d_k| + R_k) the extent of craft c's spheres (R_c for one sphere at
     the centre). Below it two spheres may overlap (or the keep-out distance is violated)."""
+    from coulomb_formation.physics.electrostatics import craft_extents_m
+
     extents = craft_extents_m([spheres for _, spheres in craft_spheres(scenario)])
     floor = scenario.limits.min_distance_m
     return {

@@ -41,7 +41,8 @@ def read_scenario_data(source: str | Path) -> dict[str, Any]:
 
     A source that ends in ``.toml``, contains a path separator or exists is a file; anything else
     a built-in name. ScenarioError: a missing or unreadable file (not UTF-8, a folder), invalid
-    TOML (with its line and column), an unknown built-in name (with the closest one).
+    TOML (with its line and column), an unknown built-in name (with the closest one). A file
+    without ``name`` gets its file name without ``.toml``.
     """
     path = Path(source)
     text_source = str(source)
@@ -64,10 +65,12 @@ def read_scenario_data(source: str | Path) -> dict[str, Any]:
         text = entry.read_text()
         path = Path(f"{name}.toml")
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         where = "" if "line" in str(exc) else f" (line {text.count(chr(10)) + 1}, the last)"
         raise ScenarioError(f"{path}: invalid TOML: {exc}{where}") from None
+    data.setdefault("name", path.stem)  # a file without ``name`` is named after itself
+    return data
 
 
 # --- overrides ---------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from coulomb_formation import __version__
+from coulomb_formation import provenance
 from coulomb_formation.faults import Fault
 from coulomb_formation.models import cartesian, collinear
 from coulomb_formation.scenario import Scenario
@@ -179,13 +179,14 @@ def _reduced_dataset(scenario: Scenario, ts, outputs: Outputs) -> xr.Dataset:
 
 
 def run_attributes(scenario: Scenario) -> dict[str, str]:
-    """Dataset attributes of every run: scenario name and complete TOML, version, model."""
+    """Dataset attributes of every run: scenario name and complete TOML, model, controller,
+    and where it came from (`provenance.attributes`: version, commit, created_utc)."""
     return dict(
         scenario=scenario.name,
         scenario_toml=scenario.to_toml(),
-        coulomb_formation_version=__version__,
         model=scenario.formation.model,
         controller=scenario.controller.name,
+        **provenance.attributes(),
     )
 
 

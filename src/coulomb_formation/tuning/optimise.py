@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from coulomb_formation import provenance
 from coulomb_formation.results import atomic_write
 from coulomb_formation.scenario import Scenario, validate_scenario
 from coulomb_formation.tuning.cost import TuningError, TuningProblem
@@ -289,12 +290,12 @@ def tuned_scenario(scenario: Scenario, gains: dict[str, float]) -> Scenario:
 def write_outputs(folder: Path, scenario: Scenario, result: TuneResult, info: dict) -> None:
     """DIR/tuned.toml (the complete scenario with the tuned gains, for `coulomb run`),
     DIR/tuning.json (per-iteration cost and gradient norm, initial and final gains and cost,
-    ``info``) and DIR/tuning.png (convergence), each written atomically."""
+    ``info``, `provenance.record`) and DIR/tuning.png (convergence), each written atomically."""
     folder.mkdir(parents=True, exist_ok=True)
     tuned = tuned_scenario(scenario, result.final_gains)
     text = tuned.to_toml()
     atomic_write(folder / "tuned.toml", lambda p: p.write_text(text))
-    payload = {**info, **result.as_dict()}
+    payload = {**info, **result.as_dict(), "provenance": provenance.record()}
     atomic_write(folder / "tuning.json", lambda p: p.write_text(json.dumps(payload, indent=2)))
     atomic_write(folder / "tuning.png", lambda p: _convergence_figure(result, p))
 
