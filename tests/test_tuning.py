@@ -171,6 +171,7 @@ def test_tune_finds_the_closed_form_optimum_of_a_user_law(tmp_path):
     info = json.loads((tmp_path / "tuning.json").read_text())
     assert info["final_gains"]["kd"] == pytest.approx(kd)
     assert len(info["history"]) == len(result.history)
+    assert info["provenance"]["version"] and info["provenance"]["created_utc"]
     assert (tmp_path / "tuning.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

@@ -74,9 +74,13 @@ def summary(ds: xr.Dataset, scenario: Scenario | None = None) -> dict[str, Any]:
         if k in ds
     }
     if scenario is None and isinstance(ds.attrs.get("scenario_toml"), str):
+        from coulomb_formation.errors import CoulombError
         from coulomb_formation.scenario import validate_scenario
 
-        scenario = validate_scenario(tomllib.loads(ds.attrs["scenario_toml"]))
+        try:
+            scenario = validate_scenario(tomllib.loads(ds.attrs["scenario_toml"]))
+        except (CoulombError, tomllib.TOMLDecodeError):  # a file this version cannot read
+            scenario = None
     out: dict[str, Any] = {
         "scenario": ds.attrs.get("scenario"),
         "model": ds.attrs.get("model"),

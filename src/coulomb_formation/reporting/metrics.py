@@ -144,6 +144,8 @@ def peak_abs_potential_V(ds: xr.Dataset, sc: Scenario) -> float | None:
         q = np.stack([ds[f"q{i}"].values for i in (1, 2, 3)], axis=-1)
     else:
         return None
+    if q.shape[-1] != radii.size:  # results that are not this scenario's craft
+        return None
     lam, kc = sc.physics.debye_length_m, sc.physics.coulomb_constant
     return nanmax_abs(np.asarray(sphere_potential(q, radii, lam, kc)))
 
