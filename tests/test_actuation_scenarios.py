@@ -184,7 +184,7 @@ def _json(runner, *args):
 def test_electrostatics_json_matches_the_numpy_solve(runner, scenario, sets):
     """Charges, forces and torques at the initial positions (the line of [initial], centre of
     mass at the origin) held at (+30, -20, +10) kV, against the loop-by-loop numpy MSM."""
-    args = [scenario, "--voltages", "30000,-20000,1e4", *(a for s in sets for a in ("--set", s))]
+    args = [scenario, "--voltages", "30,-20,10", *(a for s in sets for a in ("--set", s))]
     out = _json(runner, *args)
     assert set(out) == {"charges_C", "forces_N", "torques_Nm"}
     sc_ = load_scenario(scenario, sets)
@@ -212,7 +212,7 @@ def test_electrostatics_json_matches_the_numpy_solve(runner, scenario, sets):
 
 
 def test_electrostatics_table_and_user_errors(runner):
-    args = ["electrostatics", "keeping-storm-booms", "--voltages=-3e4,3e4,0"]
+    args = ["electrostatics", "keeping-storm-booms", "--voltages=-30,30,0"]
     # a wide terminal: in 80 columns rich wraps the headers over two lines
     result = runner.invoke(app, args, env={"COLUMNS": "160"})
     assert result.exit_code == 0, result.output

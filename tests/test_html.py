@@ -253,3 +253,17 @@ def test_every_png_axis_has_a_unit(paper, monkeypatch, tmp_path):
             if not UNIT.search(ax.get_ylabel()):
                 problems.append(f"{ax.get_title() or fig}: y {ax.get_ylabel()!r}")
     assert not problems, problems
+
+
+def test_run_page_shows_the_summary_in_display_units_with_its_provenance(paper):
+    from coulomb_formation.results import summary
+
+    info = summary(paper)
+    text = h.run_page(paper, summary=info)
+    q12 = info["final"]["Q12_C2"]
+    row = re.search(r"Q12 \(μC²\)</td>\s*<td[^>]*>([^<]+)</td>", text)
+    assert row is not None, "no Q12 row in display units"
+    assert float(row.group(1)) == pytest.approx(q12 * 1e12, rel=1e-3)
+    assert "_C2" not in text.split("<table", 2)[2].split("</table>")[0]  # no SI key as a row name
+    commit = info["provenance"]["commit"]
+    assert commit is None or commit[:12] in text

@@ -745,7 +745,10 @@ def _print_modes(title: str, modes) -> None:
 
 
 def _parse_voltages(text: str, n_craft: int) -> list[float]:
-    """``V1,V2,...`` -> floats, one per craft; UserError naming --voltages otherwise."""
+    """``V1,V2,...`` in kV (the display unit of potentials, `reporting.units`) -> volts, one
+    per craft; UserError naming --voltages otherwise."""
+    from coulomb_formation.reporting.units import from_display
+
     parts = [p.strip() for p in text.split(",")]
     values = []
     for p in parts:
@@ -753,11 +756,11 @@ def _parse_voltages(text: str, n_craft: int) -> list[float]:
             v = float(p)
         except ValueError:
             raise UserError(
-                f"--voltages: {p!r} is not a number (give V1,V2,... in volts)"
+                f"--voltages: {p!r} is not a number (give V1,V2,... in kV)"
             ) from None
         if not math.isfinite(v):
             raise UserError(f"--voltages: {p!r} is not a finite number")
-        values.append(v)
+        values.append(from_display("potential", v))
     if len(values) != n_craft:
         raise UserError(
             f"--voltages: the scenario has {n_craft} craft, got {len(values)} potential"
@@ -770,7 +773,7 @@ def _parse_voltages(text: str, n_craft: int) -> list[float]:
 def electrostatics(
     scenario: Annotated[str, typer.Argument(help="built-in scenario name or TOML file")],
     voltages: Annotated[
-        str, typer.Option("--voltages", help="craft potentials V1,V2,... in V (one per craft)")
+        str, typer.Option("--voltages", help="craft potentials V1,V2,... in kV (one per craft)")
     ],
     set_: SetOption = None,
     json_: JsonOption = False,

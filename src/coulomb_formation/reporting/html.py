@@ -955,6 +955,9 @@ def run_page(ds: xr.Dataset, title: str | None = None, summary: Mapping | None =
 
     ``summary`` is the run's summary.json dict (`results.summary`; computed when not given).
     """
+    from coulomb_formation import provenance
+    from coulomb_formation.reporting import units
+    from coulomb_formation.results import si_key
     from coulomb_formation.results import summary as run_summary
 
     info = dict(summary) if summary is not None else run_summary(ds)
@@ -970,7 +973,10 @@ def run_page(ds: xr.Dataset, title: str | None = None, summary: Mapping | None =
         ("output samples", ds.sizes["time"]),
         ("solver steps", info.get("solver_steps", "")),
         ("wall time (s)", info.get("wall_time_s", "")),
-        ("version", info.get("version", "")),
+        (
+            "made by",
+            provenance.line(info.get("provenance") or provenance.from_attributes(ds.attrs)),
+        ),
     ]
     if ds.attrs.get("gravity"):
         facts.insert(3, ("gravity", ds.attrs["gravity"]))
@@ -978,14 +984,21 @@ def run_page(ds: xr.Dataset, title: str | None = None, summary: Mapping | None =
     if fault:
         facts.append(("fault", ", ".join(f"{k} {v}" for k, v in fault.items())))
     rows = [(k, v if v is not None else "") for k, v in facts]
-    units = {k: str(ds[k].attrs.get("units", "1")) for k in ds.data_vars}
-    final = info.get("final", {})
-    peak = info.get("peak_abs", {})
-    quantities = [
-        tuple(math.nan if v is None else v for v in (f"{k} ({units.get(k, '1')})",
-                                                     final.get(k, ""), peak.get(k, "")))
-        for k in dict.fromkeys([*final, *peak])
-    ]  # fmt: skip
+    final, peak = info.get("final", {}), info.get("peak_abs", {})
+    quantities = []
+    for name in ds.data_vars:  # summary.json keys carry the SI unit; shown in display units
+        key = si_key(ds, str(name))
+        if key not in final and key not in peak:
+            continue
+        kind = units.kind_of(str(ds[name].attrs.get("units", "1")))
+
+        def shown(v, kind=kind):
+            if v is None or isinstance(v, str):
+                return math.nan if v is None else v
+            return units.to_display(kind, v) if kind else v
+
+        head = units.label(str(name), kind) if kind else str(name)
+        quantities.append((head, shown(final.get(key, "")), shown(peak.get(key, ""))))
     intro = table(("run", ""), rows) + table(("quantity", "final", "peak |.|"), quantities)
     lead = paragraph(
         "Made from the run's result.nc by coulomb-formation; the page is self-contained and "

@@ -37,6 +37,19 @@ DISPLAY: dict[str, DisplayUnit] = {
 }
 
 
+#: The kind of quantity of each SI unit string the result files use (``units`` attributes).
+SI_KIND: dict[str, str] = {
+    "C^2": "product", "C": "charge", "V": "potential", "A": "current", "W": "power",
+    "N": "force", "N m": "torque", "m": "length", "m/s": "rate", "rad": "angle",
+    "rad/s": "angle_rate", "s": "time",
+}  # fmt: skip
+
+
+def kind_of(si_unit: str) -> str | None:
+    """The kind of quantity measured in ``si_unit`` (None for a unit without a display unit)."""
+    return SI_KIND.get(si_unit)
+
+
 def unit(kind: str) -> DisplayUnit:
     """The display unit of a kind of quantity (a key of ``DISPLAY``)."""
     try:
