@@ -755,9 +755,7 @@ def _parse_voltages(text: str, n_craft: int) -> list[float]:
         try:
             v = float(p)
         except ValueError:
-            raise UserError(
-                f"--voltages: {p!r} is not a number (give V1,V2,... in kV)"
-            ) from None
+            raise UserError(f"--voltages: {p!r} is not a number (give V1,V2,... in kV)") from None
         if not math.isfinite(v):
             raise UserError(f"--voltages: {p!r} is not a finite number")
         values.append(from_display("potential", v))
