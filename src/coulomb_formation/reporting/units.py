@@ -34,6 +34,7 @@ DISPLAY: dict[str, DisplayUnit] = {
     "angle": DisplayUnit("rad", 1.0),
     "angle_rate": DisplayUnit("rad/s", 1.0),
     "time": DisplayUnit("h", 1.0 / 3600.0),  # SI: s
+    "time_short": DisplayUnit("min", 1.0 / 60.0),  # SI: s; the first minutes of a run
 }
 
 
