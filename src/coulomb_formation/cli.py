@@ -141,6 +141,10 @@ def _main(
     """Model, control and simulate Coulomb spacecraft formations."""
 
 
+FormatOption = Annotated[
+    str,
+    typer.Option("--format", metavar="png|pdf|svg", help="file format of the figures"),
+]
 SetOption = Annotated[
     list[str] | None,
     typer.Option(
@@ -156,11 +160,12 @@ def run(
     scenario: Annotated[str, typer.Argument(help="built-in scenario name or TOML file")] = "paper",
     out: Annotated[Path | None, typer.Option(help="output folder (default runs/NAME)")] = None,
     set_: SetOption = None,
-    figures: Annotated[bool, typer.Option(help="write the figures (PNG)")] = True,
+    figures: Annotated[bool, typer.Option(help="write the figures")] = True,
     html: Annotated[bool, typer.Option(help="write report.html (interactive, offline)")] = True,
     force: Annotated[
         bool, typer.Option("--force", help="overwrite the results already in the output folder")
     ] = False,
+    fmt: FormatOption = "png",
 ) -> None:
     """Simulate a scenario; write result.nc, summary.json, report.html and figures/.
 
@@ -171,7 +176,7 @@ def run(
     and exits with code 3.
     """
     from coulomb_formation.errors import RunFault
-    from coulomb_formation.reporting.figures import paper_figures
+    from coulomb_formation.reporting.figures import check_format, paper_figures
     from coulomb_formation.reporting.html import run_page
     from coulomb_formation.reporting.progress import RunProgress, run_segments
     from coulomb_formation.results import check_output_folder, write_run
@@ -179,6 +184,7 @@ def run(
     from coulomb_formation.simulation import simulate
 
     start = time.perf_counter()
+    check_format(fmt)
     sc = load_scenario(scenario, set_ or [])
     folder = out if out is not None else Path("runs") / sc.name
     check_output_folder(folder, force=force)
@@ -193,7 +199,7 @@ def run(
     info = write_run(
         ds,
         folder,
-        figures=paper_figures if figures else None,
+        figures=(lambda d, p: paper_figures(d, p, fmt)) if figures else None,
         report=(lambda d, s: run_page(d, summary=s)) if html else None,
         force=force,
         scenario=sc,
@@ -290,13 +296,16 @@ def reproduce(
     force: Annotated[
         bool, typer.Option("--force", help="overwrite a report already in the output folder")
     ] = False,
+    fmt: FormatOption = "png",
 ) -> None:
     """Run the paper's scenarios and the project's controllers; write report.md and report.html."""
+    from coulomb_formation.reporting.figures import check_format
     from coulomb_formation.reporting.reproduce import RunOutcome, RunSpec, build_report
     from coulomb_formation.results import check_output_folder
 
     if duration_h is not None and not duration_h > 0:
         raise UserError("--duration-h must be positive")
+    check_format(fmt)
     check_output_folder(out, force=force, names=("report.md", "report.html"))
     start = time.perf_counter()
     with console.status("starting...") as status:
@@ -322,7 +331,7 @@ def reproduce(
                 highlight=False,
             )
 
-        rep = build_report(out, duration_h=duration_h, progress=progress)
+        rep = build_report(out, duration_h=duration_h, progress=progress, fmt=fmt)
     console.print(
         f"report in [bold]{rep.markdown}[/bold] and [bold]{rep.html}[/bold] "
         f"({time.perf_counter() - start:.0f} s)"
