@@ -590,7 +590,8 @@ def overlay_figure(runs: list[tuple[str, xr.Dataset]], path: Path, title: str) -
     for ax, (name, _) in zip(axes.flat, COORDS, strict=True):
         for i, (label, ds) in enumerate(runs):
             hours = units.to_display("time", ds["time"].values)
-            ax.plot(hours, ds[name].values, label=label, color=f"C{i}", **LINES[i % len(LINES)])
+            style = LINES[i % len(LINES)] if i < 2 else {"lw": 1.3}  # dotted hides a curve
+            ax.plot(hours, ds[name].values, label=label, color=f"C{i}", **style)
         symbol = units.unit(KINDS[name]).symbol
         if sc is not None:
             target, tol = float(getattr(sc.target, name)), tolerances(sc)[name]
