@@ -219,6 +219,15 @@ def test_formats_and_atomic_writes(tmp_path):
         figures.check_format("jpg")
 
 
+def test_report_md_links_a_pdf_and_shows_the_others():
+    """Markdown viewers show PNG and SVG inline but not PDF: report.md links a PDF figure."""
+    from coulomb_formation.reporting.reproduce import _image
+
+    assert _image("fig", "figures/a.png") == "![fig](figures/a.png)"
+    assert _image("fig", "figures/a.svg") == "![fig](figures/a.svg)"
+    assert _image("fig", "figures/a.pdf") == "[fig (PDF)](figures/a.pdf)"
+
+
 @pytest.mark.slow
 def test_run_writes_its_figures_in_the_asked_format(runner, tmp_path):
     """``coulomb run paper --format svg``: the figures are SVG, and only SVG."""

@@ -62,17 +62,6 @@ def check_format(fmt: str) -> str:
     return fmt
 
 
-def panel(ax, hours, series, ylabel, title) -> None:
-    """One time-series panel: ``series`` [(label, values)] against ``hours``, grid, legend."""
-    for label, values in series:
-        ax.plot(hours, values, label=label, lw=1.4)
-    ax.set_xlabel(units.label("time", "time"))
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-
-
 def _save(fig: Figure, path: Path, dpi: int) -> Path:
     """Write ``fig`` to ``path`` atomically, in the format its suffix names."""
     path.parent.mkdir(parents=True, exist_ok=True)
