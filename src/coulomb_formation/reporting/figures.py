@@ -30,8 +30,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure, SubFigure
 from matplotlib.ticker import ScalarFormatter
 
-from coulomb_formation.errors import UserError
-from coulomb_formation.reporting import units
+from coulomb_formation.errors import CoulombError, UserError
+from coulomb_formation.reporting import metrics, units
 from coulomb_formation.results import atomic_write
 
 #: File formats of the figures (matplotlib's savefig formats), the first the default.
@@ -75,11 +75,17 @@ def _save(fig: Figure, path: Path, dpi: int) -> Path:
 
 
 def scenario_of(ds: xr.Dataset):
-    """The run's `Scenario` (its ``scenario_toml`` attribute); None if the Dataset has none."""
+    """The run's `Scenario` (its ``scenario_toml`` attribute); None if the Dataset has none or
+    one this version cannot read (the figures then draw values without targets or limits)."""
     from coulomb_formation.scenario import validate_scenario
 
     text = ds.attrs.get("scenario_toml")
-    return validate_scenario(tomllib.loads(text)) if isinstance(text, str) else None
+    if not isinstance(text, str):
+        return None
+    try:
+        return validate_scenario(tomllib.loads(text))
+    except (CoulombError, tomllib.TOMLDecodeError):  # a file this version cannot read
+        return None
 
 
 def scenario_changes(sc) -> dict[str, Any]:
@@ -116,18 +122,6 @@ def run_title(ds: xr.Dataset, sc=None) -> str:
             ", ...)" if len(changes) > 3 else ")"
         )
     return f"{name}, modified: {', '.join(shown)}"
-
-
-def tolerances(sc) -> dict[str, float]:
-    """The tolerance of each reduced coordinate: the scenario's ``[campaign]`` success
-    tolerances (length_tol_m on l12, l23; angle_tol_rad on theta, psi)."""
-    c = sc.campaign
-    return {
-        "theta": c.angle_tol_rad,
-        "psi": c.angle_tol_rad,
-        "l12": c.length_tol_m,
-        "l23": c.length_tol_m,
-    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -310,7 +304,8 @@ def _errors(ds: xr.Dataset, sc, names: tuple[str, str]) -> tuple[Series, str]:
     if sc is None:
         return [(f"${SYMBOLS[n]}$", ds[n].values) for n in names], ""
     tgt = {n: float(getattr(sc.target, n)) for n in names}
-    series = [(f"${SYMBOLS[n]} - {SYMBOLS[n]}^d$", ds[n].values - tgt[n]) for n in names]
+    errors = metrics.reduced_errors(ds, sc)
+    series = [(f"${SYMBOLS[n]} - {SYMBOLS[n]}^d$", errors[n]) for n in names]
     said = ", ".join(f"${SYMBOLS[n]}^d$ = {tgt[n]:g}" for n in names)
     return series, f" from the targets ({said} {unit})"
 
@@ -318,7 +313,7 @@ def _errors(ds: xr.Dataset, sc, names: tuple[str, str]) -> tuple[Series, str]:
 def _band(sc, names: tuple[str, str]) -> tuple[float, str] | None:
     if sc is None:
         return None
-    tol = max(tolerances(sc)[n] for n in names)
+    tol = max(metrics.tolerances(sc)[n] for n in names)
     return tol, f"tolerance ±{tol:g} {units.unit(KINDS[names[0]]).symbol} (scenario's [campaign])"
 
 
@@ -382,26 +377,13 @@ def _reduced_figures(ds: xr.Dataset, sc, title: str, folder: Path, fmt: str) -> 
 
 
 def _sphere_potentials(ds: xr.Dataset, sc) -> Series | None:
-    """Each craft's isolated-sphere potential (kV) from its charge, `sphere_potential`
-    (docs/physics.md#coulomb), for a scenario with a potential limit: the reduced model's q1-q3
-    (NaN where the products are not realizable) or the truth model's ``charge`` of one-sphere
-    craft; None otherwise (no limit, multi-sphere craft, no charges)."""
+    """Each craft's isolated-sphere potential (kV, `metrics.sphere_potentials_V`) for a
+    scenario with a potential limit; None otherwise or where it is not known."""
     if sc is None or not np.isfinite(sc.formation.max_potential_V):
         return None
-    from coulomb_formation.physics.coulomb import sphere_potential
-
-    f, p = sc.formation, sc.physics
-    if "charge" in ds:
-        if f.spheres is not None or any(c.spheres is not None for c in sc.craft):
-            return None
-        q = ds["charge"].transpose("time", "craft").values
-        radii = [c.radius_m or f.radius_m for c in sc.craft] or [f.radius_m] * q.shape[1]
-    elif all(f"q{i}" in ds for i in (1, 2, 3)):
-        q = np.stack([ds[f"q{i}"].values for i in (1, 2, 3)], axis=-1)
-        radii = [f.radius_m] * 3
-    else:
+    v = metrics.sphere_potentials_V(ds, sc)
+    if v is None:
         return None
-    v = np.asarray(sphere_potential(q, np.asarray(radii), p.debye_length_m, p.coulomb_constant))
     return [(f"craft {i + 1}", units.to_display("potential", v[:, i])) for i in range(v.shape[1])]
 
 
@@ -570,7 +552,8 @@ def _target_positions(sc, pos: np.ndarray) -> np.ndarray | None:
 
 def overlay_figure(runs: list[tuple[str, xr.Dataset]], path: Path, title: str) -> Path | None:
     """Angles and lengths of several runs [(label, Dataset)] on one 2x2 figure, with the
-    target and its tolerance band of the first run's scenario (`tolerances`); None if none."""
+    target and its tolerance band of the first run's scenario (`metrics.tolerances`); None if
+    there are no runs."""
     if not runs:
         return None
     sc = scenario_of(runs[0][1])
@@ -583,7 +566,7 @@ def overlay_figure(runs: list[tuple[str, xr.Dataset]], path: Path, title: str) -
             ax.plot(hours, ds[name].values, label=label, color=f"C{i}", **style)
         symbol = units.unit(KINDS[name]).symbol
         if sc is not None:
-            target, tol = float(getattr(sc.target, name)), tolerances(sc)[name]
+            target, tol = float(getattr(sc.target, name)), metrics.tolerances(sc)[name]
             ax.axhspan(
                 target - tol,
                 target + tol,

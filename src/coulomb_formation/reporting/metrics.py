@@ -96,9 +96,15 @@ def reduced_errors(ds: xr.Dataset, sc: Scenario) -> dict[str, np.ndarray]:
     return {k: ds[k].values - getattr(sc.target, k) for k in REDUCED_ERRORS}
 
 
+def tolerances(sc: Scenario) -> dict[str, float]:
+    """The scenario's tolerance of each reduced error: ``campaign.angle_tol_rad`` on theta and
+    psi (rad), ``campaign.length_tol_m`` on l12 and l23 (m)."""
+    angle, length = sc.campaign.angle_tol_rad, sc.campaign.length_tol_m
+    return {"theta": angle, "psi": angle, "l12": length, "l23": length}
+
+
 def final_window(ds: xr.Dataset, sc: Scenario) -> dict[str, Any] | None:
-    """Whether the scenario's tolerances (``campaign.angle_tol_rad`` on theta, psi,
-    ``campaign.length_tol_m`` on l12, l23) hold over the final window: `window_max_abs` of each
+    """Whether the scenario's `tolerances` hold over the final window: `window_max_abs` of each
     error over the last `WINDOW_H` (clipped to the run), the definition of the reproduction
     report and the keeping tables. None for a run without the reduced state (not 3 craft).
 
@@ -108,12 +114,8 @@ def final_window(ds: xr.Dataset, sc: Scenario) -> dict[str, Any] | None:
     if not all(k in ds for k in REDUCED_ERRORS):
         return None
     t = ds["time"].values
-    tol = {
-        "theta_rad": sc.campaign.angle_tol_rad,
-        "psi_rad": sc.campaign.angle_tol_rad,
-        "l12_m": sc.campaign.length_tol_m,
-        "l23_m": sc.campaign.length_tol_m,
-    }
+    unit = {"theta": "rad", "psi": "rad", "l12": "m", "l23": "m"}
+    tol = {f"{k}_{unit[k]}": v for k, v in tolerances(sc).items()}
     errors = reduced_errors(ds, sc)
     worst = {key: window_max_abs(ds, errors[key.rpartition("_")[0]]) for key in tol}
     return {
@@ -126,12 +128,20 @@ def final_window(ds: xr.Dataset, sc: Scenario) -> dict[str, Any] | None:
 
 def peak_abs_potential_V(ds: xr.Dataset, sc: Scenario) -> float | None:
     """The largest |craft potential| of the run, V: the simulated potentials where the run has
-    them (``actuation.kind = "potential"``), else the isolated-sphere potential of each craft's
-    charge, V = k_c q / (R (1 + R/lambda)) (physics/coulomb.py `sphere_potential`; the
-    scenario's radius per craft). None where neither is known (craft of several spheres without
-    simulated potentials) or no value is finite."""
+    them (``actuation.kind = "potential"``), else the largest of `sphere_potentials_V`. None
+    where neither is known or no value is finite."""
     if "potential" in ds:
         return nanmax_abs(ds["potential"].values)
+    v = sphere_potentials_V(ds, sc)
+    return None if v is None else nanmax_abs(v)
+
+
+def sphere_potentials_V(ds: xr.Dataset, sc: Scenario) -> np.ndarray | None:
+    """The isolated-sphere potential of each craft's charge (time, craft), V:
+    V = k_c q / (R (1 + R/lambda)) (physics/coulomb.py `sphere_potential`; the scenario's radius
+    per craft), from the truth model's ``charge`` or the reduced model's q1-q3 (NaN where the
+    products are not realizable). None for craft of several spheres, a run without charges or
+    results that are not the scenario's craft."""
     from coulomb_formation.scenario.schema import craft_spheres
 
     layouts = craft_spheres(sc)
@@ -147,7 +157,7 @@ def peak_abs_potential_V(ds: xr.Dataset, sc: Scenario) -> float | None:
     if q.shape[-1] != radii.size:  # results that are not this scenario's craft
         return None
     lam, kc = sc.physics.debye_length_m, sc.physics.coulomb_constant
-    return nanmax_abs(np.asarray(sphere_potential(q, radii, lam, kc)))
+    return np.asarray(sphere_potential(q, radii, lam, kc))
 
 
 @dataclass
