@@ -221,6 +221,12 @@ def draw_history(
     return [ax for ax, _, _ in panels]
 
 
+def heading(fig: Figure, what: str, title: str) -> None:
+    """The figure's title: what it shows — the run's `run_title`, on two lines when long."""
+    one = f"{what} — {title}"
+    fig.suptitle(one if len(one) <= 90 else f"{what}\n{title}")
+
+
 def symmetric(y: float, label: str) -> list[tuple[float, str]]:
     """The limit lines at +-``y``, labelled once."""
     return [(y, label), (-y, "_nolegend_")]
@@ -288,9 +294,7 @@ def paper_figures(ds: xr.Dataset, folder: Path, fmt: str = "png") -> list[Path]:
             limits=symmetric(v_max, f"±{v_max:g} kV limit"),
             shade=shade,
         )
-        fig.suptitle(
-            f"Fig. 7: sphere potentials $k_c q / (R (1 + R/λ))$ against the limit — {title}"
-        )
+        heading(fig, "Fig. 7: sphere potentials $k_c q / (R (1 + R/λ))$ against the limit", title)
         paths.append(_save(fig, folder / f"fig7_potentials.{fmt}", dpi=DPI))
     if "position" in ds:
         paths.append(hill_figure(ds, folder / f"fig9_hill_trajectories.{fmt}", sc, title))
@@ -324,10 +328,10 @@ def _reduced_figures(ds: xr.Dataset, sc, title: str, folder: Path, fmt: str) -> 
     shade = (bad, "products not realizable by real charges") if bad is not None else None
     out = []
 
-    def figure(name: str, heading: str, series: Series, ylabel: str, **kw) -> None:
+    def figure(name: str, text: str, series: Series, ylabel: str, **kw) -> None:
         fig = Figure(figsize=(10.5, 4.4), layout="constrained")
         draw_history(fig, t, series, ylabel, **kw)
-        fig.suptitle(f"{heading} — {title}")
+        heading(fig, text, title)
         out.append(_save(fig, folder / f"{name}.{fmt}", dpi=DPI))
 
     lengths, said = _errors(ds, sc, ("l12", "l23"))
@@ -445,7 +449,7 @@ def actuation_figures(
         limits=limits,
         dotted=commands,
     )
-    fig.suptitle(f"Fig. 7: craft potentials and their commands — {title}")
+    heading(fig, "Fig. 7: craft potentials and their commands", title)
     paths = [_save(fig, folder / f"fig7_potentials.{fmt}", dpi=DPI)]
     fig = Figure(figsize=(10.5, 6.4), layout="constrained")
     top, bottom = np.asarray(fig.subfigures(2, 1)).ravel()
@@ -462,7 +466,7 @@ def actuation_figures(
         units.label("emitter current, + = charge gained", "current"),
         limits=limits,
     )
-    fig.suptitle(f"Fig. 8: emitter power and current — {title}")
+    heading(fig, "Fig. 8: emitter power and current", title)
     paths.append(_save(fig, folder / f"fig8_power.{fmt}", dpi=DPI))
     return paths
 
@@ -532,7 +536,7 @@ def hill_figure(ds: xr.Dataset, path: Path, sc=None, title: str | None = None) -
         dist.legend(fontsize=8)
     dist.set_xlabel(units.label("time", "time"))
     dist.grid(alpha=0.3)
-    fig.suptitle(f"Hill-frame trajectories (truth model) — {title}")
+    heading(fig, "Hill-frame trajectories (truth model)", title)
     return _save(fig, path, dpi=DPI)
 
 
