@@ -26,14 +26,14 @@ changes the program (solver, controller.name, ...) cannot be dispersed. Three in
 (scenario ``[campaign]``):
 
 * ``fixed`` (default): an explicit Runge-Kutta method of diffrax stepped on one time grid shared
-  by all runs: ``start_dt_s`` (1 s) steps for the first ``start_s`` seconds (the boundary-layer
+  by all runs: ``start_dt_s`` (1 s) steps for the first ``start_s`` (1200 s: the boundary-layer
   transient), then ``dt_s`` (default: 90 % of the method's real-axis stability limit divided by
   the largest closed-loop Jacobian eigenvalue magnitude at the nominal and extreme dispersed
   scenarios). Every lane does the same work, so vmap wastes nothing.
 * ``exponential`` (the `paper` scenario's choice): ETDRK4 (`integrators.etdrk4`) on the
   same kind of grid: the closed-loop Jacobian L at the target at rest (on the sliding surface,
   where the boundary layer makes the loop stiff) is integrated exactly, the rest by four explicit
-  stages; ``start_dt_s`` (0.5 s) steps for the first ``start_s`` seconds (where the law saturates
+  stages; ``start_dt_s`` (0.5 s) steps for the first ``start_s`` (300 s: where the law saturates
   and L does not hold), then ``dt_s`` (300 s). Accurate while dF/dx stays close to L.
 * ``adaptive``: the scenario's ``[solver]`` (diffrax PID step control, `simulation.solve`) under
   vmap; lanes step in lockstep until the slowest finishes (its runs are as accurate as that

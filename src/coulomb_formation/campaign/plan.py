@@ -45,8 +45,13 @@ FIXED_GRID = ("fixed", "exponential")
 #: benchmarks/montecarlo.py --solvers: final-state errors ~1e-9 rad against the 1e-6 required;
 #: ETDRK4's start step 0.5 s so that its step-doubling estimate of the first minutes' samples
 #: stays within the paper's 1e-6 m: 4.5e-6 m with 1 s steps at 60 s, the actual error 3.2e-7 m).
-EXPONENTIAL_START_DT_S, EXPONENTIAL_DT_S = 0.5, 300.0
-FIXED_START_DT_S = 1.0
+#: ETDRK4's fine start lasts 300 s: the saturated transient (the products' first minutes); 300
+#: dispersed paper runs (README dispersions, outputs every 60 s) have the same largest estimate
+#: (0.62 of the guarantee, at the 60 s sample) with 300 s as with 1200 s, while 120 s re-solves
+#: half of them (estimate 1.7); measured in docs/benchmarks.md#guard-cost.
+EXPONENTIAL_START_DT_S, EXPONENTIAL_START_S, EXPONENTIAL_DT_S = 0.5, 300.0, 300.0
+EXPONENTIAL_RAMP = 0.2  # after the start, steps of at most 0.2 t
+FIXED_START_DT_S, FIXED_START_S = 1.0, 1200.0
 
 #: Fraction of the explicit stability limit used by the default fixed step.
 STABILITY_SAFETY = 0.9
@@ -147,7 +152,11 @@ class Plan:
             start_dt = cfg.start_dt_s or (
                 EXPONENTIAL_START_DT_S if exponential else FIXED_START_DT_S
             )
-            self.segments = fixed_grid(self.ts, cfg.start_s, start_dt, self.dt_s)
+            start_s = cfg.start_s
+            if start_s is None:
+                start_s = EXPONENTIAL_START_S if exponential else FIXED_START_S
+            ramp = EXPONENTIAL_RAMP if exponential and cfg.start_s is None else None
+            self.segments = fixed_grid(self.ts, start_s, start_dt, self.dt_s, ramp)
 
     def _locate(self, key: str) -> list[LeafTarget]:
         nominal = float(self.scenario.value(key))

@@ -53,17 +53,24 @@ def stability_limit(tableau) -> float:
 
 
 def fixed_grid(
-    ts: np.ndarray, start_s: float, start_dt_s: float, dt_s: float
+    ts: np.ndarray, start_s: float, start_dt_s: float, dt_s: float, ramp: float | None = None
 ) -> tuple[Segment, ...]:
     """The `Segment`s of the fixed grid between the output times ``ts`` (s).
 
     Each output interval [t_i, t_i+1] is cut into k_i = ceil((t_i+1 - t_i) / h) equal steps,
-    h = start_dt_s while t_i < start_s, else dt_s; equal consecutive intervals form a segment.
+    h = start_dt_s while t_i < start_s, else dt_s, or with ``ramp`` min(dt_s, max(start_dt_s,
+    ramp t_i)) (a step growing with the time since the start, for a transient that dies out
+    gradually); equal consecutive intervals form a segment.
     """
     segs: list[list[int]] = []
     for i in range(len(ts) - 1):
         width = ts[i + 1] - ts[i]
-        h = start_dt_s if ts[i] < start_s else dt_s
+        if ts[i] < start_s:
+            h = start_dt_s
+        elif ramp is None:
+            h = dt_s
+        else:
+            h = min(dt_s, max(start_dt_s, ramp * (ts[i] - ts[0])))
         k = max(1, math.ceil(width / h - 1e-9))
         if segs and segs[-1][2] == k and math.isclose(ts[segs[-1][0] + 1] - ts[segs[-1][0]], width):
             segs[-1][1] += 1

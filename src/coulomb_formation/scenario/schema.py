@@ -377,10 +377,11 @@ class Campaign(_Section):
     ``"fixed"`` otherwise (laws whose Jacobian moves: charge limits, moving references, the truth
     model). ``"fixed"``: explicit Runge-Kutta ``method`` on a fixed time grid shared by all runs
     of a batch (no lockstep waste under vmap): steps of ``start_dt_s`` (None: 1 s) for the first
-    ``start_s`` (the initial transient of the boundary layer), then ``dt_s`` (None: 90 % of the
-    method's explicit stability limit for the closed loop).
+    ``start_s`` (None: 1200 s; the initial transient of the boundary layer), then ``dt_s``
+    (None: 90 % of the method's explicit stability limit for the closed loop).
     ``"exponential"``: ETDRK4 (integrators/etdrk4.py) on the same kind of grid, the closed-loop
-    Jacobian at the target integrated exactly, ``start_dt_s`` None: 0.5 s, ``dt_s`` None: 300 s
+    Jacobian at the target integrated exactly, ``start_dt_s`` None: 0.5 s, ``start_s`` None: 300 s,
+    ``dt_s`` None: 300 s
     (at most ``output_dt_s``).
     ``"adaptive"``: the scenario's ``[solver]`` (diffrax PID step control), vmapped.
     Accuracy: a run stored ``ok`` by ``fixed`` or ``exponential`` has a global error estimate at
@@ -398,8 +399,10 @@ class Campaign(_Section):
         "bosh3", description="explicit Runge-Kutta method of the fixed grid"
     )
     dt_s: PositiveFinite | None = Field(None, description="step of the fixed grid after start_s, s")
-    start_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
-        1200.0, description="length of the initial transient on the finer start_dt_s grid, s"
+    start_s: Annotated[float | None, Field(ge=0, allow_inf_nan=False)] = Field(
+        None,
+        description="length of the initial transient on the finer start_dt_s grid, s "
+        "(None: 300 s for exponential, 1200 s for fixed)",
     )
     start_dt_s: PositiveFinite | None = Field(None, description="step during start_s, s")
     batch_size: Annotated[int, Field(gt=0)] = Field(500, description="runs per compiled batch")
