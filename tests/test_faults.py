@@ -122,6 +122,7 @@ def test_nan_in_the_controller_is_nonfinite():
 
     fault = fault_of(sc, law=nan_beyond)
     assert fault.fault.kind == "nonfinite"
+    assert fault.fault.cause is None  # NaN products on the reduced model: no cause claimed
     ds = fault.dataset
     assert float(ds["l12"][-1]) == pytest.approx(41.5, abs=1e-3)
     assert np.isfinite(ds["l12"].values).all()

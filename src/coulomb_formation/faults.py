@@ -163,6 +163,11 @@ def status_code(sol: diffrax.Solution, kind_of_event, vector_field_finite) -> ja
     ).astype(jnp.int32)
 
 
+def probe_steps(min_step_s) -> jax.Array:
+    """The steps h = 10^k min_step_s, k = 0..6, s, at which `vector_field_finite` looks ahead."""
+    return 10.0 ** jnp.arange(7.0) * min_step_s
+
+
 def vector_field_finite(field, t_end, y_end, min_step_s) -> jax.Array:
     """True if y_end, the vector field f there and just ahead of it are all finite.
 
@@ -171,10 +176,18 @@ def vector_field_finite(field, t_end, y_end, min_step_s) -> jax.Array:
     h = 10^k min_step_s, k = 0..6), is the cause.
     """
     f0 = field(t_end, y_end)
-    hs = 10.0 ** jnp.arange(7.0) * min_step_s
+    hs = probe_steps(min_step_s)
     # lax.map, not vmap: traced once (cheap to compile), and a callback law need not vmap
     ahead = jax.lax.map(lambda h: field(t_end + h, y_end + h * f0), hs)
     return jnp.all(jnp.isfinite(y_end)) & jnp.all(jnp.isfinite(f0)) & jnp.all(jnp.isfinite(ahead))
+
+
+#: `Fault.cause` of a nonfinite fault on the truth model whose NaN is the charges of products
+#: that no real charges give (`unrealizable_command`).
+UNREALIZABLE_PRODUCTS = "unrealizable_products"
+
+#: `Fault.remedy` of `UNREALIZABLE_PRODUCTS`: the registered laws that allocate real charges.
+REALIZABLE_LAWS = "use smc-realizable or formation-keeping"
 
 
 @dataclass(frozen=True)
@@ -183,13 +196,18 @@ class Fault:
 
     kind: a `FaultKind` label; time_s: the run's end time, s (the event time for an event);
     message: one line for a user; craft: the craft pair (i, j), 1-based, of a collision or an
-    escape; pair: its label ("12").
+    escape; pair: its label ("12"); cause: what made a fault of this kind, where it is known
+    (`UNREALIZABLE_PRODUCTS`), with the way out (remedy) and the offending charge products
+    (Q12, Q13, Q23), C^2.
     """
 
     kind: str
     time_s: float
     message: str
     craft: tuple[int, int] | None = None
+    cause: str | None = None
+    remedy: str | None = None
+    products_C2: tuple[float, float, float] | None = None
 
     @property
     def pair(self) -> str | None:
@@ -200,6 +218,8 @@ class Fault:
         if self.craft is not None:
             out["craft"] = list(self.craft)
             out["pair"] = self.pair
+        if self.products_C2 is not None:
+            out["products_C2"] = list(self.products_C2)
         return out
 
 
@@ -216,11 +236,18 @@ def describe(
     max_steps: int | None = None,
     min_step_s: float | None = None,
     detail: str = "",
+    unrealizable: np.ndarray | None = None,
+    controller: str = "",
 ) -> Fault:
     """The `Fault` record of a run that ended with code ``kind`` at ``t_end``.
 
-    distances_m: the pair distances at the end (`craft_pairs` order), to name the pair at fault.
+    distances_m: the pair distances at the end (`craft_pairs` order), to name the pair at fault;
+    unrealizable: for a nonfinite fault, the products (C^2) of `unrealizable_command`, which
+    make it a fault of cause `UNREALIZABLE_PRODUCTS`; controller: the law's name, for that
+    message.
     """
+    if kind == FaultKind.NONFINITE and unrealizable is not None:
+        return _unrealizable_fault(t_end, np.asarray(unrealizable, dtype=float), controller)
     pairs = craft_pairs(_n_craft(len(distances_m)))
     when = _when(t_end)
     pair = None
@@ -268,3 +295,75 @@ def _n_craft(n_pairs: int) -> int:
     while n * (n - 1) // 2 < n_pairs:
         n += 1
     return n
+
+
+def _unrealizable_fault(t_end: float, u: np.ndarray, controller: str) -> Fault:
+    from coulomb_formation.reporting import units
+
+    shown = ", ".join(f"{v:.4g}" for v in units.to_display("product", u))
+    p = float(np.prod(u))
+    why = "Q12 Q13 Q23 < 0" if p < 0 else "exactly one is zero"
+    law = f"controller {controller!r}" if controller else "the controller"
+    msg = (
+        f"{law} commanded charge products (Q12, Q13, Q23) = ({shown}) "
+        f"{units.unit('product').symbol} at {_when(t_end)} that no real charges give ({why}, "
+        "docs/physics.md#realizability), so the truth model's charges are NaN: "
+        f"{REALIZABLE_LAWS}, which command realizable charges"
+    )
+    return Fault(
+        kind=FaultKind.NONFINITE.label,
+        time_s=float(t_end),
+        message=msg,
+        cause=UNREALIZABLE_PRODUCTS,
+        remedy=REALIZABLE_LAWS,
+        products_C2=(float(u[0]), float(u[1]), float(u[2])),
+    )
+
+
+@eqx.filter_jit
+def _probe_points(loop, t_end, y_end, min_step_s):
+    """The states of `vector_field_finite` (y_end, then y_end + h f(y_end) for `probe_steps`),
+    their times, whether the vector field is finite at each, and the law's value there."""
+    f0 = loop(t_end, y_end)
+    hs = probe_steps(min_step_s)
+    ts = jnp.concatenate([t_end[None], t_end + hs])
+    ahead = y_end[None] + hs.reshape((-1,) + (1,) * y_end.ndim) * f0[None]
+    ys = jnp.concatenate([y_end[None], ahead])  # not y_end + 0 f0: f0 may be NaN
+
+    def at(point):
+        t, y = point
+        return jnp.all(jnp.isfinite(loop(t, y))), loop.law_value(t, y)
+
+    finite, law = jax.lax.map(at, (ts, ys))
+    return ts, ys, finite, law
+
+
+def unrealizable_command(loop, t_end: float, y_end, min_step_s: float) -> np.ndarray | None:
+    """The charge products (Q12, Q13, Q23) (C^2) that made the vector field NaN at a
+    nonfinite fault, when no real charges give them; else None.
+
+    Only a loop that turns a products law into charges (``loop.converts_products``: the truth
+    model) can fail so: `charges_from_products` is NaN exactly where the products are not
+    realizable (docs/physics.md#realizability). The diagnosis looks where `vector_field_finite`
+    does (the end state, then the Euler points ahead of it): at the first point whose vector
+    field is not finite, the law's products must be finite and not realizable (`is_realizable`)
+    for this cause to be given; a NaN state, NaN products or realizable ones there give None.
+    """
+    from coulomb_formation.control.allocation import is_realizable
+
+    y_end = jnp.asarray(y_end)
+    if not getattr(loop, "converts_products", False) or not np.isfinite(np.asarray(y_end)).all():
+        return None
+    ts, ys, finite, law = (
+        np.asarray(a) for a in _probe_points(loop, jnp.asarray(t_end), y_end, min_step_s)
+    )
+    for k in range(len(ts)):
+        if finite[k]:
+            continue
+        u = law[k]
+        if k > 0 and not np.isfinite(ys[k]).all():
+            return None
+        if np.isfinite(u).all() and not bool(is_realizable(u)):
+            return u
+        return None
+    return None

@@ -40,6 +40,8 @@ from coulomb_formation.analysis.paper_check import (
     static_check,
 )
 from coulomb_formation.constants import GEO_MEAN_MOTION
+from coulomb_formation.errors import RunFault
+from coulomb_formation.faults import UNREALIZABLE_PRODUCTS, Fault
 from coulomb_formation.physics.coulomb import sphere_potential
 from coulomb_formation.reporting import html as h
 from coulomb_formation.reporting.figures import overlay_figure, paper_figures
@@ -74,7 +76,8 @@ class RunSpec:
 
 @dataclass
 class RunOutcome:
-    """A run's Dataset (None if it could not run), its wall time, metrics and error, if any."""
+    """A run's Dataset (None if it could not run), its wall time, metrics and error, if any;
+    ``fault``: the `Fault` of a run that stopped at one (``error`` is then `fault_status`)."""
 
     spec: RunSpec
     scenario: Scenario | None
@@ -82,6 +85,7 @@ class RunOutcome:
     wall_s: float
     error: str | None = None
     metrics: RunMetrics | None = None
+    fault: Fault | None = None
 
 
 @dataclass
@@ -151,11 +155,27 @@ def run_one(
         return RunOutcome(spec, None, None, 0.0, f"not run: {_one_line(exc)}")
     try:
         ds = simulate(sc)
+    except RunFault as exc:
+        wall = time.perf_counter() - start
+        return RunOutcome(spec, sc, None, wall, fault_status(exc.fault), fault=exc.fault)
     except Exception as exc:
         return RunOutcome(spec, sc, None, time.perf_counter() - start, f"failed: {_one_line(exc)}")
     wall = time.perf_counter() - start
     ds.attrs["wall_time_s"] = wall
     return RunOutcome(spec, sc, ds, wall, metrics=run_metrics(ds, sc, at_h=at_h))
+
+
+def fault_status(fault: Fault) -> str:
+    """A run's status in the report when it stopped at a fault: by its cause where one is known
+    (`faults.UNREALIZABLE_PRODUCTS`: not a failure of the code, a law the truth model cannot
+    fly), else its kind, time and message."""
+    when = f"t = {fault.time_s / 3600:.2f} h"
+    if fault.cause == UNREALIZABLE_PRODUCTS:
+        return (
+            f"not realizable: its charge products have no real charges from {when}, so the "
+            f"truth model cannot fly it ({fault.remedy})"
+        )
+    return f"stopped by a {fault.kind} fault at {when}: {fault.message}"
 
 
 def _one_line(exc: Exception) -> str:

@@ -97,6 +97,12 @@ class ControlledLoop(eqx.Module):
     def debye_from_plasma(self) -> bool:
         return self.environment is not None and self.environment.debye is not None
 
+    @property
+    def converts_products(self) -> bool:
+        """True where the vector field turns the law's products into charges
+        (`charges_from_products`, NaN where not realizable): the truth model's products law."""
+        return False
+
     def debye_length_m(self):
         """The model's Debye length, m: the plasma's (`debye_from_plasma`) or the parameters'."""
         if self.debye_from_plasma:
@@ -252,6 +258,10 @@ class CartesianLoop(ControlledLoop):
 
     actuation: act.Actuation | None = None
     point_charges: bool = eqx.field(static=True, default=True)
+
+    @property
+    def converts_products(self) -> bool:
+        return self.law_output == "products"
 
     def observe(self, y):
         """What the law sees: the reduced state of three craft, else the (N, 6) state."""

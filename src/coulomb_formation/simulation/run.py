@@ -19,7 +19,7 @@ import numpy as np
 import xarray as xr
 
 from coulomb_formation.errors import RunFault
-from coulomb_formation.faults import FaultKind, describe
+from coulomb_formation.faults import FaultKind, describe, unrealizable_command
 from coulomb_formation.scenario import Scenario
 from coulomb_formation.simulation.assemble import assemble
 from coulomb_formation.simulation.dataset import record_fault, to_dataset
@@ -62,6 +62,11 @@ def simulate(
     if run.status == FaultKind.COMPLETED:
         return ds
     loop, last = assembly.loop, run.ys[-1]
+    unrealizable = None
+    if run.status == FaultKind.NONFINITE:
+        unrealizable = unrealizable_command(
+            loop, float(run.ts[-1]), last, assembly.solver.min_step_s
+        )
     fault = describe(
         run.status,
         float(run.ts[-1]),
@@ -71,6 +76,8 @@ def simulate(
         max_steps=assembly.solver.max_steps,
         min_step_s=assembly.solver.min_step_s,
         detail=run.detail,
+        unrealizable=unrealizable,
+        controller=getattr(law, "__name__", "") if law is not None else scenario.controller.name,
     )
     record_fault(ds, fault)
     if on_fault == "raise":
