@@ -2,6 +2,13 @@
 
     python examples/custom_controller.py
 
+The file is also a plugin for the command line: ``--plugin`` imports it first, which registers
+``length-pd`` (the ``__main__`` block below does not run on import)::
+
+    coulomb run paper --plugin examples/custom_controller.py --set "controller={name='length-pd'}"
+
+(examples/plugin_package/ is the same for an installed package, through an entry point.)
+
 The law below is a plain PD on the two lengths, allocated with the minimum-norm pseudo-inverse
 like the paper's; it is only an example of the API, not a recommended design.
 """

@@ -67,6 +67,22 @@ SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="override a scenario key: KEY=VALUE (dotted key, TOML value)"),
 ]
+PluginOption = Annotated[
+    list[Path] | None,
+    typer.Option(
+        "--plugin",
+        help="a Python file imported first, whose register_controller calls add controllers "
+        "for controller.name (repeatable)",
+    ),
+]
+
+
+def _load_plugins(files: list[Path] | None) -> None:
+    """Import the ``--plugin`` files, in order (`control.plugins`; a bad one: exit 2)."""
+    if files:
+        from coulomb_formation.control.plugins import load_plugin_files
+
+        load_plugin_files(files)
 
 
 @app.command()
@@ -79,6 +95,7 @@ def run(
     force: Annotated[
         bool, typer.Option("--force", help="overwrite the results already in the output folder")
     ] = False,
+    plugin: PluginOption = None,
 ) -> None:
     """Simulate a scenario; write result.nc, summary.json, report.html and figures/.
 
@@ -97,6 +114,7 @@ def run(
     from coulomb_formation.simulation import simulate
 
     start = time.perf_counter()
+    _load_plugins(plugin)
     sc = load_scenario(scenario, set_ or [])
     folder = out if out is not None else Path("runs") / sc.name
     check_output_folder(folder, force=force)
@@ -228,6 +246,7 @@ def montecarlo(
         ),
     ] = None,
     set_: SetOption = None,
+    plugin: PluginOption = None,
 ) -> None:
     """Run a Monte Carlo campaign of the scenario's dispersions into a zarr store.
 
@@ -237,6 +256,7 @@ def montecarlo(
     from coulomb_formation.campaign import run_campaign, run_statuses
     from coulomb_formation.scenario import load_scenario
 
+    _load_plugins(plugin)
     sc = load_scenario(scenario, set_ or [])
     if not sc.dispersions:
         raise UserError(f"scenario {sc.name!r} has no [dispersions] table")
@@ -286,6 +306,7 @@ def tune(
     force: Annotated[
         bool, typer.Option("--force", help="overwrite the tuning results already in --out")
     ] = False,
+    plugin: PluginOption = None,
 ) -> None:
     """Tune the controller's gains by gradient through the closed loop (docs/tuning.md).
 
@@ -297,6 +318,7 @@ def tune(
     """
     from coulomb_formation.tuning.run import cli_tune
 
+    _load_plugins(plugin)
     cli_tune(
         scenario,
         out,

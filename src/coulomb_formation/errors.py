@@ -48,6 +48,11 @@ class OutputExistsError(UserError):
     """The output folder already holds results and overwriting was not asked for (``--force``)."""
 
 
+class PluginError(UserError):
+    """A plugin that cannot be imported: a ``--plugin`` file that is missing, has a syntax error
+    or raises, or an installed entry point that fails (`coulomb_formation.control.plugins`)."""
+
+
 class CampaignError(UserError, ValueError):
     """A campaign that cannot run as asked: a store made by another campaign, a store that
     exists without ``--resume`` (or is missing), fewer than one run."""

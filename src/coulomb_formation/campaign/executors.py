@@ -186,15 +186,25 @@ def run_local_processes(
     """Batches in ``workers`` spawned processes (one XLA CPU program each uses one core).
 
     Each batch is a pure function of (scenario, seed, batch size, index), so the store is the
-    same as with one process; this process writes each batch as it comes back. The ``watchdog``
-    times each batch from its submission (at most 2 x ``workers`` are queued); when it expires,
-    or on any other error, the worker processes are terminated.
+    same as with one process; this process writes each batch as it comes back. Each worker
+    imports the plugin files this process imported (`control.plugins.loaded_plugin_files`).
+    The ``watchdog`` times each batch from its submission (at most 2 x ``workers`` are queued);
+    when it expires, or on any other error, the worker processes are terminated.
     """
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+    from coulomb_formation.control.plugins import load_plugin_files, loaded_plugin_files
+
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    # the plugin files of this process (--plugin) are imported by each worker first, so that
+    # their controllers are known there (installed ones are found through their entry points)
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=context,
+        initializer=load_plugin_files,
+        initargs=(loaded_plugin_files(),),
+    )
     try:
         queue = deque(todo)
         running: dict[Any, int] = {}

@@ -13,6 +13,11 @@ settings (the keys of the scenario's ``[controller]`` table besides ``name``)::
     def my_pd(t, x, ctx):
         ...  # ctx.settings["kp"], ctx.params, ctx.target, ctx.disturbance(t)
 
+``register_controller(name, SettingsModel, description)`` may also be called directly,
+``register_controller("my-pd", MyGains, "PD on the lengths")(my_pd)``. A plugin file
+(``coulomb run SCENARIO --plugin FILE.py``) or an installed package (entry point group
+``coulomb_formation.controllers``) registers its controllers this way (`control.plugins`).
+
 The law is traced by JAX (use jax.numpy, no Python branching on values), so the whole closed loop
 compiles to one XLA program and batches with vmap.
 
@@ -88,19 +93,39 @@ def register_controller(
     description: str = "",
     output: Literal["products", "charges"] = "products",
 ) -> Callable[[Law], Law]:
-    """Decorator: register ``law`` under ``name`` with the pydantic model of its settings.
+    """Decorator: register ``law`` under ``name`` with the pydantic model of its settings
+    (None: no settings) and a one-line ``description`` (default: the first line of the law's
+    docstring).
 
     ``output`` says what the law returns: the charge products (Q12, Q13, Q23) in C^2, or the
-    craft charges (q1, q2, q3) in C (needed to fly it on the Cartesian truth model).
+    craft charges (q1, q2, q3) in C (needed to fly it on the Cartesian truth model). A name
+    already registered by another function is a ValueError (a plugin never replaces a built-in
+    controller silently); registering the same function again (a module imported twice) is not.
     """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a controller's name must be a non-empty string, not {name!r}")
+    if settings_model is not None and not (
+        isinstance(settings_model, type) and issubclass(settings_model, pydantic.BaseModel)
+    ):
+        raise TypeError(
+            f"controller {name!r}: the settings model must be a pydantic.BaseModel subclass, "
+            f"not {settings_model!r}"
+        )
 
     def decorate(law: Law) -> Law:
-        doc = description or (law.__doc__ or "").strip().splitlines()[0:1]
+        old = _REGISTRY.get(name)
+        if old is not None and _origin(old.law) != _origin(law):
+            module, qualname = _origin(old.law)
+            raise ValueError(
+                f"controller {name!r} is already registered (by {module}.{qualname}); "
+                "choose another name"
+            )
+        doc = (law.__doc__ or "").strip().splitlines()
         _REGISTRY[name] = ControllerEntry(
             name=name,
             law=law,
             settings_model=settings_model or _NoSettings,
-            description=doc if isinstance(doc, str) else (doc[0] if doc else ""),
+            description=description or (doc[0] if doc else ""),
             output=output,
         )
         return law
@@ -108,8 +133,17 @@ def register_controller(
     return decorate
 
 
+def _origin(law) -> tuple[str, str]:
+    return getattr(law, "__module__", "?"), getattr(law, "__qualname__", repr(law))
+
+
 def get_controller(name: str) -> ControllerEntry:
-    """The registered controller ``name``; KeyError naming the closest and the known ones."""
+    """The registered controller ``name``, looked for also among the installed plugins (entry
+    points, `plugins.load_entry_points`); KeyError naming the closest and the known ones."""
+    if name not in _REGISTRY:
+        from coulomb_formation.control.plugins import load_entry_points
+
+        load_entry_points()
     try:
         return _REGISTRY[name]
     except KeyError:
@@ -117,4 +151,8 @@ def get_controller(name: str) -> ControllerEntry:
 
 
 def available_controllers() -> list[str]:
+    """The registered controllers' names, the installed plugins' included."""
+    from coulomb_formation.control.plugins import load_entry_points
+
+    load_entry_points()
     return sorted(_REGISTRY)
