@@ -29,6 +29,7 @@ def boom_craft():
     return [((0.0, 0.0, 0.0), 1.0), ((0.0, 1.5, 0.0), 0.5), ((0.0, -1.5, 0.0), 0.5)]
 
 
+@pytest.mark.slow
 def test_two_metre_sphere_held_at_40_kV():
     """+40 kV on a 2 m sphere in the storm plasma with a 5 mA emitter: held, the emitter
     supplies the 0.857 mA the sphere collects, 34.3 W; the plasma's own time constant
@@ -51,6 +52,7 @@ def test_two_metre_sphere_held_at_40_kV():
     assert float(tau[0]) == pytest.approx(11.67e-3, rel=1e-3)
 
 
+@pytest.mark.slow
 def test_saturated_emitter_balances_the_plasma_and_no_emitter_floats():
     """A 1 m sphere asked for +30 kV with a 100 uA emitter: it needs 212 uA, so the emitter
     saturates at +100 uA and the craft sits where I_env(V) = -100 uA (brentq); with no emitter
@@ -78,6 +80,7 @@ def test_saturated_emitter_balances_the_plasma_and_no_emitter_floats():
     assert float(off.power_W[0]) == 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lam", [np.inf, 200.0])
 def test_held_potentials_reproduce_the_ideal_charges(lam):
     """One sphere per craft, emitters strong enough, no potential limit: the potential commands
@@ -194,6 +197,7 @@ def reference_solution(ts):
     return v, i_emit
 
 
+@pytest.mark.slow
 def test_quasi_static_model_matches_the_stiff_charge_ode():
     ts = np.linspace(0.0, T_END, 401)
     v_ref, i_ref = reference_solution(ts)
@@ -303,6 +307,7 @@ def test_bad_actuation_settings_are_errors():
         )
 
 
+@pytest.mark.slow
 def test_forces_are_differentiable_through_saturation():
     """d(force)/d(law charges) through the potential commands, the held and the saturated
     branches (craft 1 saturates at 100 uA) agrees with central differences; and it vmaps."""

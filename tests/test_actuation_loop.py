@@ -77,6 +77,7 @@ def _shadow(ds, sun_angle_rad=0.0):
 # --- floating craft -------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_craft_without_emitters_float_where_the_currents_balance():
     """Two 1 m craft 200 m apart, no emitters, storm plasma (protons), equinox eclipses, 24 h:
     at every sample each floats at the root of its net current (brentq), -12.911 kV in the
@@ -122,6 +123,7 @@ def test_craft_without_emitters_float_where_the_currents_balance():
 # --- a saturated emitter and the eclipse, against the charge dynamics -----------------------------
 
 
+@pytest.mark.slow
 def test_saturated_emitter_and_eclipse_against_the_charge_dynamics():
     """Two 2 m craft 1 km apart, 0.5 mA emitters, storm plasma (protons), the run starting in
     the middle of an eclipse (Sun at pi: local midnight), the law asking for +-1e-5 C (+-44.8 kV,
@@ -224,6 +226,7 @@ def booms_run(tmp_path_factory, runner):
     return out, ds, json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_closed_loop_samples_match_the_numpy_multi_sphere_solve(booms_run):
     """At every sample: V_cmd = clip(C^-1 Q_law, +-40 kV) with C the formation's capacitance
     (numpy MSM at the sample's positions), the emitters hold it (V = V_cmd), the sphere charges,
@@ -260,6 +263,7 @@ def test_closed_loop_samples_match_the_numpy_multi_sphere_solve(booms_run):
     assert (ds.quasi_static_lag.values < 5.0).all() and (ds.emitter_headroom.values > 0).all()
 
 
+@pytest.mark.slow
 def test_pair_forces_of_multi_sphere_craft_sum_to_the_craft_forces(booms_run):
     """F12, F13, F23 of a multi-sphere run are the craft pairs' forces along the lines between
     their centres; their resultant on each craft is the MSM force along those lines (the booms
@@ -290,6 +294,7 @@ def test_pair_forces_of_multi_sphere_craft_sum_to_the_craft_forces(booms_run):
         )
 
 
+@pytest.mark.slow
 def test_summary_and_figures_report_the_power(booms_run):
     folder, ds, info = booms_run
     act = info["actuation"]
@@ -309,6 +314,7 @@ def test_summary_and_figures_report_the_power(booms_run):
         assert (folder / "figures" / name).stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_run_page_shows_the_actuation(booms_run):
     """The interactive page plots the run's own potentials and its power and currents."""
     from coulomb_formation.reporting.html import run_page
@@ -323,6 +329,7 @@ def test_run_page_shows_the_actuation(booms_run):
 # --- the quasi-static model against the stiff charge dynamics, in the closed loop ----------------
 
 
+@pytest.mark.slow
 def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics():
     """keeping-storm-booms 5 min after its start (errors of 1 m and 0.1 rad: the potentials
     move fast) for 20 s, twice: the library's quasi-static loop, and the full charge dynamics
@@ -404,6 +411,7 @@ def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics():
 # --- a campaign dispersing the plasma ------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_campaign_disperses_the_electron_temperature(tmp_path):
     """A tiny campaign of the open-loop storm formation (constant charges, 0.3 mA emitters that
     saturate on the positive craft) with T_e ~ U(3, 7) keV: each run's Debye length, currents
@@ -441,6 +449,7 @@ def test_campaign_disperses_the_electron_temperature(tmp_path):
     assert np.ptp(ds.potential.values[:, 0, 0]) > 100.0  # the saturated potential follows T_e
 
 
+@pytest.mark.slow
 def test_campaign_store_of_multi_sphere_craft(tmp_path):
     """A store of body + boom craft (9 spheres): the ``sphere`` coordinates have no run axis and
     are written once, at creation; a batch's region writes the sphere charges (a prototype

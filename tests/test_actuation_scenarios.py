@@ -173,6 +173,7 @@ def _json(runner, *args):
     return json.loads(result.output)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("scenario", "sets"),
     [
@@ -211,6 +212,7 @@ def test_electrostatics_json_matches_the_numpy_solve(runner, scenario, sets):
         assert np.abs(torques).max() > 0  # the booms lie off the line: real torques
 
 
+@pytest.mark.slow
 def test_electrostatics_table_and_user_errors(runner):
     args = ["electrostatics", "keeping-storm-booms", "--voltages=-3e4,3e4,0"]
     # a wide terminal: in 80 columns rich wraps the headers over two lines
@@ -283,6 +285,7 @@ def test_bad_actuation_files_exit_2_naming_the_key(runner, tmp_path, which):
     assert "Traceback" not in result.output and not out.exists()
 
 
+@pytest.mark.slow
 def test_bad_sphere_key_console_script_one_line(tmp_path):
     """The real entry point (python -m coulomb_formation): one line on stderr, exit 2."""
     edit, expected = BAD_FILES["craft"]

@@ -61,6 +61,7 @@ def allocate():
     return jax.jit(lambda g, b, q_max: allocate_charges(g, b, q_max, prefer_tension=False))
 
 
+@pytest.mark.slow
 def test_static_equilibrium_charges(allocate):
     """Holding the radial 40 m / 30 m line: l'' = 0 needs g u = -3 W^2 l (theta = psi = 0)."""
     b = -3 * GEO_MEAN_MOTION**2 * np.array([40.0, 30.0])
@@ -75,6 +76,7 @@ def test_static_equilibrium_charges(allocate):
     assert np.abs(q).max() <= best * (1 + 1e-9)  # never worse than the scan
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(6))
 def test_random_demands_realized_exactly_or_scaled(allocate, seed):
     rng = np.random.default_rng(seed)
@@ -113,6 +115,7 @@ def test_sphere_charge_limit():
     assert paper / Q_MAX == pytest.approx(COULOMB_CONSTANT_CODATA / 8.99e9, rel=1e-11)
 
 
+@pytest.mark.slow
 def test_tension_preferred_and_stiffness_floor_held():
     """An inward demand (holding against the gravity gradient) is met with the middle craft
     pulled by both ends and at least the requested transverse stiffness, when affordable."""
@@ -140,6 +143,7 @@ def test_tension_preferred_and_stiffness_floor_held():
     np.testing.assert_allclose(g @ u, b, rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_outward_demand_in_tension_costs_more_than_the_limit():
     """Pushing both lengths out by 1e-6 m/s^2 at 40/30 m: the cheapest members repel the middle
     craft; keeping it in tension needs more than a 2 m / 40 kV sphere holds (J > 1)."""
@@ -155,6 +159,7 @@ def test_outward_demand_in_tension_costs_more_than_the_limit():
     assert np.abs(np.asarray(held.charges)).max() > Q_MAX
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "b, holds",
     [
@@ -226,6 +231,7 @@ def _formation_elastance(lam):
     return np.linalg.inv(cap)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "b", [(1.1e-6, 1.8e-6), (-1e-6, -5e-7), (3e-7, -2e-7), (4e-6, 4e-6)]
 )  # fmt: skip

@@ -23,6 +23,7 @@ def test_public_names_resolve():
         coulomb_formation.nope  # noqa: B018
 
 
+@pytest.mark.slow
 def test_import_enables_float64_and_imports_little():
     code = (
         "import sys, coulomb_formation, jax.numpy as jnp; "

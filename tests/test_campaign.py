@@ -34,6 +34,7 @@ def local_store(campaign_store):
     return campaign_store
 
 
+@pytest.mark.slow
 def test_sampling_is_a_pure_function_of_seed_and_run(scenario):
     whole = sample(scenario, SEED, np.arange(10))
     parts = [sample(scenario, SEED, np.arange(0, 3)), sample(scenario, SEED, np.arange(3, 10))]
@@ -47,6 +48,7 @@ def test_sampling_is_a_pure_function_of_seed_and_run(scenario):
     assert np.array_equal(sample(alone, SEED, np.arange(10))["initial.l12"], whole["initial.l12"])
 
 
+@pytest.mark.slow
 def test_samples_follow_their_distributions(scenario):
     values = sample(scenario, 0, np.arange(4000))
     l12, theta = values["initial.l12"], values["initial.theta"]
@@ -55,6 +57,7 @@ def test_samples_follow_their_distributions(scenario):
     assert abs(theta.mean() - 0.1) < 0.001 and abs(theta.std() - 0.01) < 0.0005
 
 
+@pytest.mark.slow
 def test_store_has_runs_times_variables_and_dispersed_keys(local_store, scenario):
     _, ds = local_store
     assert ds.sizes["run"] == RUNS and ds.sizes["time"] == 7  # 0, 5, ..., 30 min
@@ -83,6 +86,7 @@ def test_store_has_runs_times_variables_and_dispersed_keys(local_store, scenario
     assert np.all(np.abs(ds["l12"].values[:, -1] - 40.0) < np.abs(values["initial.l12"] - 40.0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("integrator", ["exponential", "fixed"])
 def test_a_batch_equals_a_single_adaptive_run(tmp_path, local_store, scenario, integrator):
     """Run 3 of the campaign against `simulate` of the same scenario (adaptive Tsit5 1e-9),
@@ -108,6 +112,7 @@ def test_a_batch_equals_a_single_adaptive_run(tmp_path, local_store, scenario, i
         np.testing.assert_allclose(ds[name].values[3], single[name].values, rtol=0, atol=tol)
 
 
+@pytest.mark.slow
 def test_resume_after_a_crash_gives_the_uninterrupted_store(tmp_path, local_store, scenario):
     path = tmp_path / "crash.zarr"
     seen = []
@@ -134,6 +139,7 @@ def test_resume_after_a_crash_gives_the_uninterrupted_store(tmp_path, local_stor
     xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
 
 
+@pytest.mark.slow
 def test_a_half_written_batch_is_recomputed(tmp_path, local_store, scenario):
     """A process killed between a batch's data and its done flag: resume rewrites that batch."""
     path = tmp_path / "killed.zarr"
@@ -149,6 +155,7 @@ def test_a_half_written_batch_is_recomputed(tmp_path, local_store, scenario):
     xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
 
 
+@pytest.mark.slow
 def test_other_batch_size_same_samples_results_to_round_off(tmp_path, local_store, scenario):
     path = tmp_path / "b5.zarr"
     run_campaign(scenario, RUNS, path, seed=SEED, batch_size=5)
@@ -160,6 +167,7 @@ def test_other_batch_size_same_samples_results_to_round_off(tmp_path, local_stor
         assert diff <= 1e-12, (name, diff)  # measured: 0 (docs/monte-carlo.md)
 
 
+@pytest.mark.slow
 def test_failing_runs_are_recorded_and_the_campaign_goes_on(tmp_path):
     sc = load_scenario(
         "paper", SHORT + ['dispersions."initial.l23"={dist="uniform",low=-30,high=31}']
@@ -189,6 +197,7 @@ def test_dispersions_must_be_numeric_model_values():
         load_scenario("paper", ['dispersions."initial.l12"={dist="uniform",low=2,high=1}'])
 
 
+@pytest.mark.slow
 def test_campaigns_refuse_craft_tables(tmp_path):
     from coulomb_formation.scenario import validate_scenario
 
@@ -201,6 +210,7 @@ def test_campaigns_refuse_craft_tables(tmp_path):
     assert not (tmp_path / "cart.zarr").exists()
 
 
+@pytest.mark.slow
 def test_truth_model_campaign_equals_single_truth_runs(tmp_path):
     """The `keeping` scenario on the truth model, dispersed: the store holds the truth-model
     variables with a run axis, and run 1 equals `simulate` of the same scenario (adaptive Tsit5
@@ -230,6 +240,7 @@ def test_truth_model_campaign_equals_single_truth_runs(tmp_path):
     assert offset <= 1e-6, offset  # m, like the positions (measured 4.2e-7)
 
 
+@pytest.mark.slow
 def test_runs_the_fast_integrator_cannot_do_are_re_solved_and_labelled(tmp_path):
     """`keeping`'s law (charges at their limits, a moving reference) on ETDRK4, forced: its
     Jacobian leaves the frozen one, the step-doubling estimate exceeds the guarantee (1e-5 rad,
@@ -281,6 +292,7 @@ def test_dispersed_model_parameters_reach_every_leaf():
     assert len(targets) == 2  # the plant's params and the controller's copy
 
 
+@pytest.mark.slow
 def test_dask_cluster_store_equals_local_store(tmp_path, local_store, scenario):
     distributed = pytest.importorskip("distributed")
     path = tmp_path / "dask.zarr"
@@ -291,6 +303,7 @@ def test_dask_cluster_store_equals_local_store(tmp_path, local_store, scenario):
     xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
 
 
+@pytest.mark.slow
 def test_a_killed_dask_worker_loses_and_duplicates_no_runs(tmp_path, local_store, scenario):
     """Two worker processes; one is killed (SIGKILL) while it computes a batch. The scheduler
     gives its batch to a live worker; every batch is written once and the store equals the
@@ -324,6 +337,7 @@ def test_a_killed_dask_worker_loses_and_duplicates_no_runs(tmp_path, local_store
     xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
 
 
+@pytest.mark.slow
 def test_compute_threads_do_not_change_the_store(tmp_path, local_store, scenario):
     """One compute thread or three (the fixture used one per CPU core): the same store."""
     for threads in (1, 3):
@@ -332,6 +346,7 @@ def test_compute_threads_do_not_change_the_store(tmp_path, local_store, scenario
         xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
 
 
+@pytest.mark.slow
 def test_worker_processes_store_equals_local_store(tmp_path, local_store, scenario):
     """Batches computed in two spawned processes give the same store, bit for bit."""
     path = tmp_path / "workers.zarr"
@@ -339,6 +354,7 @@ def test_worker_processes_store_equals_local_store(tmp_path, local_store, scenar
     xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
 
 
+@pytest.mark.slow
 def test_cli_montecarlo_non_tty_is_quiet(tmp_path, runner, local_store, scenario):
     from coulomb_formation.cli import app
 
@@ -356,6 +372,7 @@ def test_cli_montecarlo_non_tty_is_quiet(tmp_path, runner, local_store, scenario
     assert again.exit_code == 2 and "--resume" in again.output  # a user error (docs/errors.md)
 
 
+@pytest.mark.slow
 def test_campaign_report_tables_and_figures(campaign_report_run, local_store):
     from coulomb_formation.reporting.campaign_report import campaign_statistics
 

@@ -89,6 +89,7 @@ def _set(overrides):
     return [arg for o in overrides for arg in ("--set", o)]
 
 
+@pytest.mark.slow
 def test_truth_model_keeping_campaign_with_two_threads_completes(tmp_path):
     """Two compute threads (the default on 2 cores), two batches solved at once from the start.
 
@@ -112,6 +113,7 @@ def test_truth_model_keeping_campaign_with_two_threads_completes(tmp_path):
     assert "LAPACK" not in err  # the batch program did not have to run one batch at a time
 
 
+@pytest.mark.slow
 def test_keeping_batch_programs_hold_no_lapack_call():
     """The reduced-model formation-keeping batch program, lowered as a campaign lowers it,
     calls no LAPACK kernel (with ``jnp.linalg.pinv`` in `product_family` it held three SVDs:
@@ -125,6 +127,7 @@ def test_keeping_batch_programs_hold_no_lapack_call():
     assert "@lapack_" not in lowered and "custom_call" not in lowered
 
 
+@pytest.mark.slow
 def test_charge_allocation_has_no_lapack_call_and_is_the_pseudo_inverse():
     """The minimum-norm products of `product_family` without an SVD: B^T (B B^T)^-1 b equals
     numpy's SVD pseudo-inverse, and the batched program holds no LAPACK custom call."""
@@ -139,6 +142,7 @@ def test_charge_allocation_has_no_lapack_call_and_is_the_pseudo_inverse():
     assert "custom_call_target" not in text
 
 
+@pytest.mark.slow
 def test_a_program_calling_lapack_runs_one_batch_at_a_time():
     """The guard for controllers of users: a batch program with a batched LAPACK kernel (here an
     SVD) is found and its executions are serialized; one without runs freely."""
@@ -153,6 +157,7 @@ def test_a_program_calling_lapack_runs_one_batch_at_a_time():
     assert without.lapack_calls == () and without._one_at_a_time is None
 
 
+@pytest.mark.slow
 def test_the_batch_program_is_compiled_once_for_all_threads():
     """Threads asking for the first batch at once wait for one compilation."""
 
@@ -221,6 +226,7 @@ def _assert_same_store(ds, ref):
             assert np.array_equal(a, b), name
 
 
+@pytest.mark.slow
 def test_a_stalled_batch_stops_the_campaign_and_resume_completes_it(
     tmp_path, monkeypatch, scenario, uninterrupted
 ):
@@ -259,6 +265,7 @@ def test_a_stalled_batch_stops_the_campaign_and_resume_completes_it(
     _assert_same_store(open_campaign(path).load(), uninterrupted)
 
 
+@pytest.mark.slow
 def test_cli_stalled_campaign_exits_4_naming_the_batch_and_resume_completes(
     tmp_path, runner, uninterrupted
 ):
@@ -281,6 +288,7 @@ def test_cli_stalled_campaign_exits_4_naming_the_batch_and_resume_completes(
     _assert_same_store(open_campaign(store).load(), uninterrupted)
 
 
+@pytest.mark.slow
 def test_stall_timeout_must_be_positive(tmp_path, runner):
     from coulomb_formation.cli import app
 

@@ -81,6 +81,7 @@ def test_linear_gravity_is_clohessy_wiltshire():
     )
 
 
+@pytest.mark.slow
 def test_no_charge_agrees_with_clohessy_wiltshire(cw_runs):
     """Uncharged craft follow the closed-form CW solution.
 
@@ -120,6 +121,7 @@ def charged_runs():
     return runs
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gravity", ["exact", "linear"])
 def test_jacobi_integral_conserved(charged_runs, gravity):
     """Kinetic + centrifugal + gravitational + Coulomb energy is constant to <= 1e-10 relative
@@ -132,6 +134,7 @@ def test_jacobi_integral_conserved(charged_runs, gravity):
     assert np.max(np.abs(jac - jac[0])) <= 1e-10 * abs(jac[0])
 
 
+@pytest.mark.slow
 def test_coulomb_forces_are_internal():
     """Sum of m_i a_i is the same with and without charges at random states (both gravities)."""
     rng = np.random.default_rng(3)
@@ -149,6 +152,7 @@ def test_coulomb_forces_are_internal():
             assert float(jnp.max(jnp.abs(coulomb_forces(y[:, :3], q, p)))) > 1e-3 * float(scale)
 
 
+@pytest.mark.slow
 def test_centre_of_mass_moves_as_under_gravity_alone(charged_runs):
     """The charged formation's centre of mass follows the closed-form CW motion.
 

@@ -27,6 +27,7 @@ OUTPUT_VARS = STATE_VARS + [
 ]
 
 
+@pytest.mark.slow
 def test_run_writes_result_with_named_variables(paper_run):
     out, ds, info, _ = paper_run
     for name in OUTPUT_VARS:
@@ -46,6 +47,7 @@ def test_run_writes_result_with_named_variables(paper_run):
     assert ds.attrs["coulomb_formation_version"]
 
 
+@pytest.mark.slow
 def test_run_outputs_are_consistent(paper_run):
     _, ds, info, _ = paper_run
     # forces follow from products and distances (vacuum, paper k_c) -- an independent formula
@@ -65,6 +67,7 @@ def test_run_outputs_are_consistent(paper_run):
     np.testing.assert_allclose(q2[ok] * q3[ok], ds["Q23"].values[ok], rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_summary_json(paper_run):
     out, ds, info, result = paper_run
     assert info["scenario"] == "paper"
@@ -76,6 +79,7 @@ def test_summary_json(paper_run):
     assert "wall time" in result.output
 
 
+@pytest.mark.slow
 def test_figures_written(paper_run):
     out, *_ = paper_run
     names = sorted(p.name for p in (out / "figures").glob("*.png"))
@@ -89,6 +93,7 @@ def test_figures_written(paper_run):
         assert (out / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_report_html_written_beside_the_results(paper_run):
     """report.html is the interactive page of the run's own result.nc (`html.run_page`): the
     run's numbers, one self-contained page, the 3D view and the time histories."""
@@ -105,6 +110,7 @@ def test_report_html_written_beside_the_results(paper_run):
     ]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_set_overrides_apply(runner, tmp_path):
     out = tmp_path / "short"
     result = runner.invoke(
@@ -149,6 +155,7 @@ def test_bad_override_names_the_key(runner, tmp_path, override, key):
     assert not (tmp_path / "result.nc").exists()
 
 
+@pytest.mark.slow
 def test_user_error_exits_2_without_traceback(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "coulomb_formation", "run", "paper", "--out", str(tmp_path),
@@ -160,6 +167,7 @@ def test_user_error_exits_2_without_traceback(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_list_and_show(runner, tmp_path):
     result = runner.invoke(app, ["list"])
     assert result.exit_code == 0

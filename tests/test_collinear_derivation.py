@@ -132,12 +132,14 @@ def _random_states(seed, n=N_STATES):
     return np.hstack([ang, lengths, rates]), products
 
 
+@pytest.mark.slow
 def test_centre_of_mass_orbit_adds_only_a_constant():
     m, W, rc, q = derivation()["syms"]
     # Three craft of mass m on the circle of radius r_c at rate W: 3 * m/2 * (W r_c)^2.
     assert sp.expand(derivation()["L_rc"] - sp.Rational(3, 2) * m * W**2 * rc**2) == 0
 
 
+@pytest.mark.slow
 def test_mass_matrix_structure():
     """The derived mass matrix is the (2m/3) L2 line inertia plus the length block."""
     M = derivation()["M"]
@@ -154,6 +156,7 @@ def test_mass_matrix_structure():
     assert sp.simplify(M - expected) == sp.zeros(4, 4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("debye_length_m", [150.0, np.inf])
 def test_drift_plus_control_matches_derivation(debye_length_m):
     params = CollinearParams(GEO_RATE, MASS, K_PAPER, debye_length_m)

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from coulomb_formation.compilation_cache import cache_dir
 
 
@@ -17,6 +19,7 @@ def test_cache_folder_from_the_environment(tmp_path):
     assert cache_dir({}) == Path.home() / ".cache" / "coulomb-formation" / "jax"
 
 
+@pytest.mark.slow
 def test_second_campaign_process_reuses_the_compiled_batch(tmp_path):
     """`coulomb montecarlo` twice with one cache folder: the first writes the compiled batch
     program (jit_one-...), the second reads it and writes nothing (same names and times)."""

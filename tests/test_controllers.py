@@ -13,6 +13,7 @@ from coulomb_formation.scenario import load_scenario, read_scenario_data, valida
 from coulomb_formation.simulation import assemble, simulate
 
 
+@pytest.mark.slow
 def test_paper_smc_drives_the_length_rows_as_designed():
     """g u equals the commanded length accelerations; the angle rows get nothing."""
     loop = assemble(load_scenario("paper")).loop
@@ -35,6 +36,7 @@ def test_paper_smc_drives_the_length_rows_as_designed():
     assert abs(null @ np.asarray(u)) < 1e-12 * np.linalg.norm(u)
 
 
+@pytest.mark.slow
 def test_user_controller_plugs_in_by_name():
     class Settings(pydantic.BaseModel):
         model_config = pydantic.ConfigDict(extra="forbid")
@@ -59,6 +61,7 @@ def test_unknown_controller_lists_known():
         get_controller("nope")
 
 
+@pytest.mark.slow
 def test_charges_from_products_roundtrip():
     key = jax.random.PRNGKey(0)
     q = jax.random.normal(key, (50, 3)) * 1e-6

@@ -98,6 +98,7 @@ def _reduced_acceleration_from_cartesian(y, charges, params):
     return jnp.einsum("kij,ij->k", jac, a)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gravity, rtol", [("linear", 1e-10), ("exact", 1e-5)])
 def test_models_agree_at_rest(paper_params, gravity, rtol):
     """From a rigid collinear state at rest the two independent models give the same
@@ -130,6 +131,7 @@ def model_runs(paper_params):
     return np.asarray(ts), np.asarray(xr), np.asarray(xc), np.asarray(offset)
 
 
+@pytest.mark.slow
 def test_truth_and_reduced_models_agree_over_a_short_horizon(model_runs):
     """Same rigid collinear initial state, same constant charges (exact gravity truth model).
 

@@ -27,6 +27,7 @@ def solve(positions, craft, potentials, kc=KC, lam=np.inf):
     return layout, out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lam", [np.inf, 150.0, 20.0])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_matches_plain_numpy_msm(seed, lam):
@@ -52,6 +53,7 @@ def test_matches_plain_numpy_msm(seed, lam):
     assert np.abs(np.asarray(out.forces_N).sum(axis=0)).max() < 1e-12 * np.abs(f_ref).max()
 
 
+@pytest.mark.slow
 def test_isolated_boom_craft_closed_form():
     """Alone, by symmetry: body q_b, booms q_s each, with R_b = 1, R_s = 0.5, d = 1.5, 3 m:
     q_b + (4/3) q_s = V/k_c and (2/3) q_b + (2 + 1/3) q_s = V/k_c (times 1 m), so
@@ -67,6 +69,7 @@ def test_isolated_boom_craft_closed_form():
     np.testing.assert_allclose(out.capacitance_F, [[15 / 13 / KC]], rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_boom_craft_in_the_paper_formation():
     """Three boom craft on the radial line at the paper's 40 m / 30 m spacing, booms along-track,
     potentials (+30, -30, +30) kV (the tension pattern): end bodies hold 2.343 and 2.367 uC,
@@ -84,6 +87,7 @@ def test_boom_craft_in_the_paper_formation():
             assert np.all((bodies > 2.16e-6) & (bodies < 2.22e-6))
 
 
+@pytest.mark.slow
 def test_basilisk_msm_unit_test_values():
     """Basilisk's msmForceTorque unit test (src/simulation/dynamics/msmForceTorque/_UnitTest/
     test_msmForceTorque.py, k_c = 8.99e9): three craft with MRP attitudes, 2-3 spheres each, at
@@ -115,6 +119,7 @@ def test_basilisk_msm_unit_test_values():
     np.testing.assert_allclose(tau_body, tau_truth, rtol=1e-4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lam", [np.inf, 100.0])
 def test_single_spheres_reproduce_the_point_charge_truth_model(lam):
     """One sphere per craft carrying Q: V = C^-1 Q puts exactly Q on each sphere, and the forces
@@ -135,6 +140,7 @@ def test_single_spheres_reproduce_the_point_charge_truth_model(lam):
     np.testing.assert_allclose(out.torques_Nm, 0.0, atol=1e-30)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lam", [np.inf, 80.0])
 def test_forces_and_torques_are_the_gradient_of_the_co_energy(lam):
     """At fixed potentials the force is +d/drho_c of W = V^T C V / 2 (virtual work), and the
@@ -166,6 +172,7 @@ def test_forces_and_torques_are_the_gradient_of_the_co_energy(lam):
             assert d_w == pytest.approx(tau, rel=1e-8, abs=1e-12)
 
 
+@pytest.mark.slow
 def test_vmap_over_potentials_and_positions():
     layout = es.sphere_layout([boom_craft(), boom_craft(), [((0, 0, 0), 1.0)]])
     rho = jnp.array([[40.0, 0, 0], [0.0, 0, 0], [-30.0, 0, 0]])
@@ -194,6 +201,7 @@ def test_bad_layouts_are_errors(craft, message):
         es.sphere_layout(craft)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [1, 3, 9, 16, 17, 30])
 def test_spd_solve(n):
     """The unrolled Cholesky (n <= 16) and the LAPACK one agree with numpy; NaN, not a wrong

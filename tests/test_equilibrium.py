@@ -59,6 +59,7 @@ def test_family_satisfies_static_equations(config, l12, l23, debye):
     np.testing.assert_allclose(f / f[0], [1.0, -1.0, 1.0], rtol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("config", E.CONFIGURATIONS)
 def test_members_are_static_equilibria_of_the_truth_model(paper_params, config):
     """Linear gravity: exact to round-off. Exact gravity: off by ~W^2 l^2/r_c (docstring)."""
@@ -134,6 +135,7 @@ def _scipy_min_max(fam):
     return best
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "config, l12, l23, debye",
     [

@@ -44,6 +44,7 @@ def test_position_stiffness_change_is_invisible_to_the_spectral_radius():
     assert np.max(np.abs(np.linalg.eigvals(d))) == 0.0
 
 
+@pytest.mark.slow
 def test_the_estimate_sees_it_and_bounds_the_error():
     """x' = A x with ETDRK4 built on L: the error against expm(A t) is above 1e-6 with 100 s and
     50 s steps, the estimate is above the error at every sample and step size, and it falls with
@@ -61,6 +62,7 @@ def test_the_estimate_sees_it_and_bounds_the_error():
     assert finals[0] > 1e6 * finals[2] and finals[1] > finals[2], finals
 
 
+@pytest.mark.slow
 def test_no_estimate_where_the_scheme_is_exact():
     """x' = L x + b with b constant: ETDRK4 is exact, and the estimate is 0 to round-off."""
     lin = jnp.asarray(L)
@@ -90,6 +92,7 @@ def nonlinear_reference():
 FINE = np.linspace(0.0, 3000.0, 21)  # outputs every 150 s
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("h", [150.0, 120.0, 100.0, 75.0, 50.0, 30.0, 20.0, 10.0])
 def test_nonlinear_position_stiffness(nonlinear_reference, h):
     """Against scipy's DOP853: the estimate bounds the error of every sample, with pairs that
@@ -114,6 +117,7 @@ def test_doubling_schedule_lands_on_the_outputs():
     assert list(h) == [2.0] * 7 + [1.0] + [300.0] * 3
 
 
+@pytest.mark.slow
 def test_bosh3_summed_estimate_bounds_its_error(nonlinear_reference):
     """The fixed grid's summed embedded estimates (`fixed_grid_solve`) bound Bosh3's error on
     the nonlinear problem at every sample, and fall with the step."""

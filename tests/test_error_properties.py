@@ -86,6 +86,7 @@ def scenarios(draw):
     return data
 
 
+@pytest.mark.slow
 @settings(
     max_examples=25,
     deadline=None,
@@ -187,6 +188,7 @@ VALUES = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(
     max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )

@@ -127,6 +127,7 @@ def test_files_and_names(tmp_path):
         load_scenario(bad)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "expected"),
     [
@@ -148,6 +149,7 @@ def test_cli_user_errors_exit_2(runner, tmp_path, args, expected):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_console_script_one_line_no_traceback():
     """The real entry point (python -m): usage and scenario errors, one line each, exit 2."""
     for args in (["run", "--ot", "x"], ["run", "paper", "--set", "nmae=x"], ["rnu"]):

@@ -31,6 +31,7 @@ def _phi_scalar(z: float, k: int) -> float:
     return value
 
 
+@pytest.mark.slow
 def test_phi_functions_of_a_singular_defective_matrix():
     """Diagonal entries (including 0) give the scalar phi_k; a Jordan block's off-diagonal is
     the derivative phi_k'(z) = phi_{k+1}(z) - ... checked against scipy's expm of the
@@ -55,6 +56,7 @@ def _segments(ts, k):
     return ((0, len(ts) - 1, k),)
 
 
+@pytest.mark.slow
 def test_exact_for_linear_dynamics_with_constant_forcing():
     """x' = L x + b with constant b is integrated exactly, whatever the step."""
     lin = jnp.asarray([[0.0, 1.0], [-0.01 * 0.2, -0.21]])  # the paper's closed-loop length block
@@ -70,6 +72,7 @@ def test_exact_for_linear_dynamics_with_constant_forcing():
     np.testing.assert_allclose(np.asarray(ys), np.array(exact), rtol=0, atol=1e-14)
 
 
+@pytest.mark.slow
 def test_order_on_a_stiff_nonlinear_problem():
     """A pendulum driven by a stiff, linearly damped coordinate, against scipy's Radau at rtol
     1e-12. With h * 50 = 10, 5, 2.5 (past the explicit stability limit of an RK4, 2.8) the

@@ -45,6 +45,7 @@ def fault_of(scenario, law=None) -> RunFault:
     return info.value
 
 
+@pytest.mark.slow
 def test_collision_stops_at_the_contact_distance():
     fault = fault_of(open_loop(*COLLIDE))
     ds = fault.dataset
@@ -60,6 +61,7 @@ def test_collision_stops_at_the_contact_distance():
     assert "collision of craft 1 and 2" in str(fault)
 
 
+@pytest.mark.slow
 def test_escape_and_singularity_stop_at_their_bounds():
     escape = fault_of(open_loop(*ESCAPE))
     ds = escape.dataset
@@ -73,6 +75,7 @@ def test_escape_and_singularity_stop_at_their_bounds():
     assert (np.abs(np.degrees(ds["theta"].values)) <= 89.0 + 1e-6).all()  # never beyond
 
 
+@pytest.mark.slow
 def test_same_case_without_the_bound_completes():
     ds = simulate(open_loop(", Q12=1e-9, Q13=1e-9, Q23=1e-9"))
     assert ds.attrs["status"] == "completed"
@@ -80,6 +83,7 @@ def test_same_case_without_the_bound_completes():
     assert float(ds["l12"][-1] + ds["l23"][-1]) > 100.0  # the escape case went past its bound
 
 
+@pytest.mark.slow
 def test_solve_vmaps_with_a_status_per_run():
     """A batch (as in a Monte Carlo campaign): each run gets its own status and end time."""
     cases = [open_loop(*COLLIDE), open_loop(*ESCAPE), open_loop(", Q12=1e-12")]
@@ -101,6 +105,7 @@ def test_solve_vmaps_with_a_status_per_run():
     assert np.isfinite(np.asarray(out.ys[2])).all()
 
 
+@pytest.mark.slow
 def test_integrator_faults_keep_partial_results():
     fault = fault_of(open_loop(", Q12=1e-10", "solver.min_step_s=3000"))
     assert fault.fault.kind == "dt_min"
@@ -114,6 +119,7 @@ def test_integrator_faults_keep_partial_results():
     assert np.isfinite(ds["l12"].values).all()
 
 
+@pytest.mark.slow
 def test_nan_in_the_controller_is_nonfinite():
     sc = open_loop()
 
@@ -129,6 +135,7 @@ def test_nan_in_the_controller_is_nonfinite():
     assert ds["time"].size > 10
 
 
+@pytest.mark.slow
 def test_controller_exceptions():
     sc = open_loop()
 
@@ -144,6 +151,7 @@ def test_controller_exceptions():
     assert float(fault.dataset["l12"][0]) == 41.0
 
 
+@pytest.mark.slow
 def test_exception_in_a_callback_keeps_the_results_before_it():
     sc = open_loop("", "duration_h=0.5", "output_dt_s=300")
 
@@ -164,6 +172,7 @@ def test_exception_in_a_callback_keeps_the_results_before_it():
     assert (ds["l12"].values <= 41.1).all()
 
 
+@pytest.mark.slow
 def test_cli_fault_writes_partial_results_exit_3(runner, tmp_path):
     out = tmp_path / "collide"
     products, limit = COLLIDE
@@ -191,6 +200,7 @@ def test_cli_fault_writes_partial_results_exit_3(runner, tmp_path):
     assert forced.exit_code == EXIT_RUN_FAULT
 
 
+@pytest.mark.slow
 def test_campaign_records_failed_runs_with_their_fault_and_goes_on(tmp_path):
     """Monte Carlo (adaptive integrator: the events of `solve`, vmapped): a collision fails its
     run with the kind and time, the other runs of the batch complete."""
@@ -231,6 +241,7 @@ CARTESIAN = {
 }
 
 
+@pytest.mark.slow
 def test_open_loop_cartesian_collision():
     """Truth model, open loop: two craft of opposite charge fall together and touch."""
     from coulomb_formation.scenario import validate_scenario

@@ -33,6 +33,7 @@ def keeping_truth_run():
     return simulate(load_scenario("keeping", TRUTH))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("run", ["keeping_run", "keeping_truth_run"])
 def test_keeping_meets_targets(run, request):
     ds = request.getfixturevalue(run)
@@ -51,6 +52,7 @@ def test_keeping_meets_targets(run, request):
     np.testing.assert_allclose(ds.Q23, ds.q2 * ds.q3, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_keeping_damps_both_angles(keeping_run):
     """Libration amplitude at the start vs. the last 6 h: both angles really go down."""
     ds = keeping_run
@@ -60,12 +62,14 @@ def test_keeping_damps_both_angles(keeping_run):
         assert float(np.abs(last[name]).max()) < 0.15 * float(np.abs(first[name]).max()), name
 
 
+@pytest.mark.slow
 def test_paper_smc_leaves_angles_librating():
     """The paper's law cannot move theta: after 24 h theta still librates at ~0.1 rad."""
     ds = simulate(load_scenario("paper"))
     assert float(np.abs(ds.theta.where(ds.time >= 18 * 3600.0)).max()) > 0.09
 
 
+@pytest.mark.slow
 def test_in_plane_mode_is_damped_by_size_control():
     """Linearised closed loop at the target: the in-plane libration pair gets damping
     ~ kappa_psi W / 2 (psi'' = -3 W^2 psi - kappa_psi W psi'), while the out-of-plane pair stays
@@ -88,6 +92,7 @@ def test_in_plane_mode_is_damped_by_size_control():
     assert np.all(eig.real < 1e-9)  # nothing unstable
 
 
+@pytest.mark.slow
 def test_smc_realizable_is_realizable_and_bounded():
     overrides = [
         "controller.name=smc-realizable",
@@ -106,6 +111,7 @@ def test_smc_realizable_is_realizable_and_bounded():
     assert float(np.abs(last.l23 - 30).max()) < 0.1
 
 
+@pytest.mark.slow
 def test_keeping_truth_model_middle_craft_stays_near_the_line(keeping_truth_run):
     """On the truth model craft 2 stays within 0.5 m of the line 1-3 for the whole 96 h (it is
     pushed off during the compressive stretch, 82-95 h, by up to ~0.1 m); without the Coriolis

@@ -5,6 +5,7 @@ pitch and yaw, lengths far from the target, lines tumbling in plane) on ETDRK4 a
 formation-keeping law (charge limits, a moving reference) on the guarded fixed Bosh3 grid."""
 
 import numpy as np
+import pytest
 from campaign_support import DISPERSIONS
 
 from coulomb_formation.campaign import open_campaign, run_campaign
@@ -48,6 +49,7 @@ def _check(name, base, ds, rtol, angle_tol, length_tol):
     return worst
 
 
+@pytest.mark.slow
 def test_widely_dispersed_paper_runs_are_stored_only_when_right(tmp_path):
     """12 paper runs of 6 h from wide dispersions: ETDRK4's frozen Jacobian does not hold for
     most of them, their estimates exceed 1e-6, they are re-solved, and every run stored ok
@@ -66,6 +68,7 @@ def test_widely_dispersed_paper_runs_are_stored_only_when_right(tmp_path):
     _check("paper", base, ds, 1e-12, 1e-6, 1e-6)
 
 
+@pytest.mark.slow
 def test_keeping_runs_match_single_runs_to_the_guarantee(tmp_path):
     """formation-keeping on the reduced model (auto: the guarded Bosh3 grid), 6 h, the README's
     dispersions: every run within 1e-5 rad and 1e-3 m of `simulate` on Dopri8 at rtol 1e-11,

@@ -86,6 +86,7 @@ def test_nice_factor():
     assert [h.nice_factor(x, up=True) for x in (1.5, 3, 7, 23, 1000)] == [2, 5, 10, 50, 1000]
 
 
+@pytest.mark.slow
 def test_reduced_positions_reproduce_the_states(paper):
     pos = h.craft_positions_m(paper)
     assert pos.shape == (paper.sizes["time"], 3, 3)
@@ -102,6 +103,7 @@ def test_reduced_positions_reproduce_the_states(paper):
     np.testing.assert_allclose(np.arctan2(b[:, 1], b[:, 0]), paper["psi"], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_truth_view_shows_craft_2_offset_magnified(truth):
     fig = h.formation_figure(truth)
     meta = fig.layout.meta
@@ -118,6 +120,7 @@ def test_truth_view_shows_craft_2_offset_magnified(truth):
     assert meta["frames"] == len(fig.frames) == min(h.FRAMES, truth.sizes["time"])
 
 
+@pytest.mark.slow
 def test_sphere_radius_to_scale_or_magnified_and_labelled(paper):
     fig = h.formation_figure(paper)
     mesh = next(t for t in fig.data if t.type == "mesh3d")
@@ -131,6 +134,7 @@ def test_sphere_radius_to_scale_or_magnified_and_labelled(paper):
     assert (np.max(mesh.z) - np.min(mesh.z)) / 2 == pytest.approx(0.01 * scale, rel=1e-3)
 
 
+@pytest.mark.slow
 def test_every_axis_has_a_unit(paper, truth):
     figs = figures_of(h.run_figures(paper)) + figures_of(h.run_figures(truth))
     figs += figures_of(reproduce_sections(paper, truth))
@@ -151,6 +155,7 @@ def test_an_axis_without_unit_is_caught():
     assert axis_problems(fig)
 
 
+@pytest.mark.slow
 def test_pages_are_self_contained_with_a_display_note(paper, truth):
     pages = [h.run_page(paper), h.run_page(truth), campaign_html(synthetic_store(paper))]
     pages.append(h.page("reproduce", reproduce_sections(paper, truth)))
@@ -169,6 +174,7 @@ def long_truth_like(ds: xr.Dataset, hours: float, dt_s: float) -> xr.Dataset:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dt_s", [60.0, 1.0])
 def test_a_96_h_truth_page_stays_under_10_mb(truth, dt_s):
     ds = long_truth_like(truth, 96.0, dt_s)
@@ -181,6 +187,7 @@ def test_a_96_h_truth_page_stays_under_10_mb(truth, dt_s):
         assert re.search(r"On this page (\d+) of \1 time-history traces are decimated", text)
 
 
+@pytest.mark.slow
 def test_optional_outputs_get_their_panels(paper):
     ds = paper.copy()
     t = ds["time"].values
@@ -195,6 +202,7 @@ def test_optional_outputs_get_their_panels(paper):
     assert np.allclose(trace.y, 2.0)  # shown in milliamperes
 
 
+@pytest.mark.slow
 def test_a_run_stopped_by_a_fault_and_four_craft_get_pages(paper, truth):
     stopped = paper.copy(deep=True)
     half = stopped.sizes["time"] // 2
@@ -228,6 +236,7 @@ def test_a_run_stopped_by_a_fault_and_four_craft_get_pages(paper, truth):
     assert_self_contained(h.run_page(four))
 
 
+@pytest.mark.slow
 def test_every_png_axis_has_a_unit(paper, monkeypatch, tmp_path):
     """The PNG figures (reporting/figures.py) of a run, of runs overlaid and of a campaign: a
     unit in parentheses on every axis label (a shared x axis: on the bottom row's)."""

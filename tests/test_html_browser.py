@@ -146,6 +146,7 @@ def near(colours, hex_colour: str, tol: int = 60) -> bool:
     return any(np.abs(np.array(c) - target).sum() < tol for c in colours)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["run-reduced", "run-truth", "reproduce", "campaign"])
 def test_page_draws_its_figures_offline_without_errors(opened, pages, kind, tmp_path):
     expected = pages[kind].read_text().count("Plotly.newPlot(")
@@ -172,6 +173,7 @@ def test_page_draws_its_figures_offline_without_errors(opened, pages, kind, tmp_
     assert not page.requests, page.requests  # self-contained: nothing fetched
 
 
+@pytest.mark.slow
 def test_slider_and_play_move_the_formation(opened, truth_cli_run):
     truth = truth_cli_run[1]
     page = opened("run-truth")
@@ -202,6 +204,7 @@ def test_slider_and_play_move_the_formation(opened, truth_cli_run):
     assert not page.errors, page.errors
 
 
+@pytest.mark.slow
 def test_legend_toggles_a_controller_in_every_panel(opened):
     """The reproduction report's keeping comparison: clicking smc-realizable in the legend hides
     it in the four panels and leaves the other two controllers shown."""
@@ -228,6 +231,7 @@ def test_legend_toggles_a_controller_in_every_panel(opened):
     assert not page.errors, page.errors
 
 
+@pytest.mark.slow
 def test_run_picker_shows_the_chosen_run(opened):
     page = opened("campaign")
     fig = page.js(
@@ -246,6 +250,7 @@ def test_run_picker_shows_the_chosen_run(opened):
     assert not page.errors, page.errors
 
 
+@pytest.mark.slow
 def test_errors_and_requests_are_caught(browser, pages):
     """The checks above can fail: a thrown error, a rejected promise with a reason, a console
     error and a request off the file are all recorded (only plotly's reasonless rejections of

@@ -21,6 +21,7 @@ def frozen_length_field(t, x, params):
     return jnp.concatenate([x[4:6], jnp.zeros(2), acc[:2], jnp.zeros(2)])
 
 
+@pytest.mark.slow
 def test_rigid_line_librates_at_sqrt3_and_2_times_W(paper_params):
     """Frozen lengths: psi'' = -3 W^2 psi and theta'' = -4 W^2 theta at small amplitude
     (gravity-gradient dumbbell; docs/physics.md#reduced-model). Linearisation and a nonlinear
@@ -65,6 +66,7 @@ def _by_name(modes, name):
     return np.array([m.eigenvalue for m in modes if m.name == name])
 
 
+@pytest.mark.slow
 def test_centre_of_mass_modes_are_clohessy_wiltshire(paper_params, paper_modes):
     """Linear gravity: the CoM obeys CW, eigenvalues 0, 0, +-iW (in plane), +-iW (out of plane)."""
     _, _, cart = paper_modes
@@ -74,6 +76,7 @@ def test_centre_of_mass_modes_are_clohessy_wiltshire(paper_params, paper_modes):
     np.testing.assert_allclose(np.sort(np.abs(com)) / w, [0, 0, 1, 1, 1, 1], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_out_of_plane_modes_closed_form(paper_params, paper_modes):
     """Out of plane (z) the truth model decouples: z_i'' = -W^2 z_i + sum_j w_ij (z_i - z_j)/m
     with w_ij = F_ij / l_ij. Rigid rotation: 2 W in both models. The third pattern (craft 2 off
@@ -92,6 +95,7 @@ def test_out_of_plane_modes_closed_form(paper_params, paper_modes):
     np.testing.assert_allclose(bend.real, 0.0, atol=1e-9 * w)
 
 
+@pytest.mark.slow
 def test_mode_inventory(paper_modes):
     """The truth model has 18 modes: the reduced model's 8 classes plus the centre of mass (6)
     and the middle craft leaving the line (4)."""

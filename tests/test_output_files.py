@@ -39,6 +39,7 @@ def names(folder):
     return sorted(p.name for p in folder.iterdir())
 
 
+@pytest.mark.slow
 def test_existing_results_need_force(tmp_path):
     folder = tmp_path / "run"
     write_run(dataset(41.0), folder)
@@ -56,6 +57,7 @@ def test_existing_results_need_force(tmp_path):
         check_output_folder(other / "notes.txt")
 
 
+@pytest.mark.slow
 def test_interrupt_while_writing_keeps_the_previous_complete_results(tmp_path):
     folder = tmp_path / "run"
     write_run(dataset(41.0), folder, figures=paper_figures)
@@ -79,6 +81,7 @@ def test_interrupt_while_writing_keeps_the_previous_complete_results(tmp_path):
     assert names(fresh) == []  # nothing half-written
 
 
+@pytest.mark.slow
 def test_rewrite_without_figures_removes_the_old_ones(tmp_path):
     folder = tmp_path / "run"
     write_run(dataset(41.0), folder, figures=paper_figures)
@@ -108,6 +111,7 @@ def page(ds, info):
     return f"<p>l12 {info['final']['l12']:g}</p>"
 
 
+@pytest.mark.slow
 def test_report_page_is_written_with_the_results_all_or_nothing(tmp_path):
     folder = tmp_path / "run"
     write_run(dataset(41.0), folder, report=page)

@@ -215,6 +215,7 @@ def keeping_run():
     return simulate(load_scenario("keeping"))  # reduced model, 96 h (~15 s)
 
 
+@pytest.mark.slow
 def test_keeping_theta_ends_near_the_fade_amplitude(keeping_run):
     """The full closed loop (reduced model, disturbance, charge limits) ends where the averaged
     law does: 9.6e-3 rad at 96 h against 9.1e-3 (the modulation also drives psi, which slows the
@@ -258,6 +259,7 @@ def _keeping_loop(law):
     return field
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", [formation_keeping, smc_realizable])
 def test_boundary_layer_eigenvalues_are_xi_over_delta_and_c(law):
     """Linearised at the target, each length loop e'' = -c e' - (xi/delta)(c e + e') has the
@@ -318,6 +320,7 @@ def second_order_gravity(d, w, r_c):
     return 1.5 * w**2 / r_c * np.stack([-2 * x**2 + y**2 + z**2, 2 * x * y, 2 * x * z], -1)
 
 
+@pytest.mark.slow
 def test_tidal_self_term_of_exact_gravity():
     """mean_i g(rho_i) - g(rho_cm) is W^2 |d|^2 / r_c in size: the second-order term averaged
     over the spreads d_i; -3 W^2 <s^2> / r_c = -3.1e-13 m/s^2 (radial) on the 40 m / 30 m line."""
@@ -373,6 +376,7 @@ def test_e3_printed_gravity_sign_makes_the_radial_line_a_maximum():
         assert got == pytest.approx(-3 * W**2 * np.sin(p) * np.cos(p), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_e5_printed_eq14b_sign_would_make_the_in_plane_libration_a_saddle():
     """Eq. 14b prints +3 W^2 sin psi cos psi (Eq. 13b: -): the code's rigid line librates at
     sqrt(3) W in plane; the printed sign would give real eigenvalues +-sqrt(3) W."""

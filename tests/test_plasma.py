@@ -75,6 +75,7 @@ def test_two_metre_sphere_at_40_kV():
     assert -i * 4e4 == pytest.approx(34.3, rel=1e-3)
 
 
+@pytest.mark.slow
 def test_floating_potential_is_independent_of_the_layout_and_the_balance_has_offsets():
     """Every OML current scales as R^2, so a multi-sphere craft floats where one sphere does;
     with a fixed offset current (a saturated emitter) the balance matches brentq."""
@@ -96,6 +97,7 @@ def test_floating_potential_is_independent_of_the_layout_and_the_balance_has_off
         assert float(v[c]) == pytest.approx(ref, rel=REL)
 
 
+@pytest.mark.slow
 def test_floating_potential_derivative_is_the_implicit_one():
     """d V_float / d T_e through the solve (its last Newton step) vs a central difference of
     brentq roots."""
@@ -123,6 +125,7 @@ def test_no_root_is_nan():
     assert np.isnan(float(floating_potential(radii, member, empty, 1.0)[0]))
 
 
+@pytest.mark.slow
 def test_balance_over_a_wide_range_of_plasmas_matches_brentq():
     """Newton from V = 0 on the root's side converges for any plasma, radius, sunlight and
     offset current (roots from -1.5e7 V to +2.4e6 V here)."""
@@ -167,6 +170,7 @@ def test_debye_length():
     assert combined == pytest.approx(429.20, abs=0.01)
 
 
+@pytest.mark.slow
 def test_equinox_eclipse_geometry():
     """Sun along +x at t = 0 (local noon): one eclipse per orbit centred at t = pi/W lasting
     2 asin(R_E / r_c) / W = 69.4 min at GEO; 'always' and 'never' are constant."""

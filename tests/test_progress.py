@@ -87,6 +87,7 @@ def test_run_segments_of_scenarios():
     assert 600 % run_segments(sampled) == 0 and run_segments(sampled) > 1
 
 
+@pytest.mark.slow
 def test_segmented_run_matches_one_solve_and_reports_each_segment():
     """What ``coulomb run`` solves (equal pieces, the display told after each) against the
     Python API's default (one solve): the same run to the solver's tolerance (rtol 1e-9), and
@@ -107,6 +108,7 @@ def test_segmented_run_matches_one_solve_and_reports_each_segment():
     np.testing.assert_allclose(pieces["Q12"], whole["Q12"], rtol=1e-5, atol=1e-18)
 
 
+@pytest.mark.slow
 def test_cli_run_prints_one_progress_line_when_not_a_terminal(runner, tmp_path, monkeypatch):
     from coulomb_formation.cli import app
     from coulomb_formation.reporting import progress

@@ -40,6 +40,7 @@ def reference(cli_run):
     return t_ref, X
 
 
+@pytest.mark.slow
 def test_run_is_the_paper_scenario_for_a_day(cli_run):
     t = cli_run["time"].values
     assert t[0] == 0.0 and t[-1] == pytest.approx(DAY, abs=1e-9)
@@ -55,6 +56,7 @@ def test_run_is_the_paper_scenario_for_a_day(cli_run):
     assert sc["controller"]["disturbance_known"] is True
 
 
+@pytest.mark.slow
 def test_paper_run_matches_scipy_reference_at_24h(cli_run, reference):
     _, X = reference
     got = np.array([float(cli_run[name].values[-1]) for name in STATE_NAMES[:4]])
@@ -65,6 +67,7 @@ def test_paper_run_matches_scipy_reference_at_24h(cli_run, reference):
     assert diff[2] <= LENGTH_TOL and diff[3] <= LENGTH_TOL, msg
 
 
+@pytest.mark.slow
 def test_paper_run_matches_scipy_reference_over_the_day(cli_run, reference):
     t, X = reference
     got = np.column_stack([cli_run[name].values for name in STATE_NAMES[:4]])
@@ -76,6 +79,7 @@ def test_paper_run_matches_scipy_reference_over_the_day(cli_run, reference):
     assert worst[2:].max() <= LENGTH_TOL, msg
 
 
+@pytest.mark.slow
 def test_reported_products_are_the_controllers(cli_run):
     """Q12, Q13, Q23 in result.nc are the paper-smc products at the run's own saved states."""
     t = cli_run["time"].values

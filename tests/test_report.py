@@ -22,6 +22,7 @@ def report(reproduce_report):
     return reproduce_report
 
 
+@pytest.mark.slow
 def test_files_and_progress(report):
     rep, calls = report
     assert rep.markdown.is_file() and rep.html.is_file()
@@ -35,6 +36,7 @@ def test_files_and_progress(report):
     assert "Shortened report" in text
 
 
+@pytest.mark.slow
 def test_html_is_interactive_and_self_contained(report):
     rep, _ = report
     page = rep.html.read_text()
@@ -56,6 +58,7 @@ def claims_of(markdown: str) -> dict[str, str]:
     return {c[0].strip(): c[2].strip().replace("\\|", "|") for c in cells}
 
 
+@pytest.mark.slow
 def test_each_claim_has_its_section_beside_the_same_numbers(report):
     rep, _ = report
     page = rep.html.read_text()
@@ -71,6 +74,7 @@ def test_each_claim_has_its_section_beside_the_same_numbers(report):
         assert ("Plotly.newPlot(" in section) == (number != "3b"), number
 
 
+@pytest.mark.slow
 def test_numbers_come_from_the_runs(report):
     rep, _ = report
     text = rep.markdown.read_text()
@@ -90,6 +94,7 @@ def test_numbers_come_from_the_runs(report):
     assert final in text
 
 
+@pytest.mark.slow
 def test_paper_values_labelled_and_forces(report):
     rep, _ = report
     text = rep.markdown.read_text()
@@ -103,6 +108,7 @@ def test_paper_values_labelled_and_forces(report):
     assert abs(f[1] - 6.098e-5) < 1e-7 and abs(f[0]) > 1.5 * 6.098e-5  # only F13 matches
 
 
+@pytest.mark.slow
 def test_missing_model_reported_not_raised(tmp_path):
     rep = build_report(tmp_path, duration_h=0.1, keys=["keeping/paper-smc/nonexistent"])
     assert rep.outcomes == {}  # unknown keys select nothing; the static check still renders
@@ -112,6 +118,7 @@ def test_missing_model_reported_not_raised(tmp_path):
     assert "run `paper` not run" in rep.markdown.read_text()
 
 
+@pytest.mark.slow
 def test_cli_rejects_bad_duration():
     result = CliRunner().invoke(app, ["reproduce", "--duration-h", "-1"])
     assert result.exit_code != 0

@@ -17,6 +17,7 @@ def runs():
     }
 
 
+@pytest.mark.slow
 def test_fine_sampling_converges_to_continuous(runs):
     """The hold error shrinks with the period, about linearly (a first-order hold error)."""
     ref = runs[0]
@@ -27,6 +28,7 @@ def test_fine_sampling_converges_to_continuous(runs):
     assert err[40] > 3 * err[4]
 
 
+@pytest.mark.slow
 def test_held_command_is_the_one_computed_at_the_sample(runs):
     ds = runs[40]
     assert float(ds.time[-1]) == 7200.0

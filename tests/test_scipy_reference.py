@@ -53,6 +53,7 @@ def test_closed_loop_lengths_follow_the_sliding_mode_demand():
     np.testing.assert_allclose((f + g @ u + d)[2:], dx[6:], rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_paper_run_is_tolerance_and_method_independent():
     """24 h of the paper's loop: DOP853 at rtol 1e-12 vs 1e-9, and vs Radau; see the docstring."""
     t_eval = np.linspace(0.0, DAY, 25)

@@ -74,6 +74,7 @@ def _run(runner, tmp_path, data, *args):
     return xr.load_dataset(out / "result.nc", engine="h5netcdf")
 
 
+@pytest.mark.slow
 def test_cartesian_result_nc_from_initial_line(runner, tmp_path):
     """Three craft placed from [initial]: positions, velocities, charges and the reduced states."""
     data = _open_loop(
@@ -101,6 +102,7 @@ def test_cartesian_result_nc_from_initial_line(runner, tmp_path):
     assert abs(red["l12"].values[-1] - ds["l12"].values[-1]) < 1e-2
 
 
+@pytest.mark.slow
 def test_cartesian_craft_tables_follow_clohessy_wiltshire(runner, tmp_path):
     """Two uncharged craft from [[craft]] tables, linear gravity: the closed-form CW motion
     (tsit5 at the default rtol 1e-9: agreement to 1e-6 m on ~100 m trajectories)."""

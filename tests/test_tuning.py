@@ -28,6 +28,7 @@ from coulomb_formation.tuning.grid import rk_solve, step_times
 from coulomb_formation.tuning.optimise import _Objective, tune, tuned_scenario, write_outputs
 
 
+@pytest.mark.slow
 def test_rk_solve_matches_the_campaign_fixed_grid():
     """The flattened scan takes diffrax's Bosh3 steps on the same grid: same states."""
     sc = load_scenario("keeping", ["duration_h=1", "output_dt_s=300"])
@@ -73,6 +74,7 @@ def keeping_problem():
     return TuningProblem(sc, params=KEYS, cost=cost)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("point", range(3))
 def test_gradient_matches_central_differences(keeping_problem, point):
     """dJ/dg by autodiff against (J(g + h) - J(g - h)) / 2h on the same grid, h = 1e-5 g
@@ -96,6 +98,7 @@ def test_gradient_matches_central_differences(keeping_problem, point):
     assert np.all(np.abs(grad * g) > 1e-6 * value)  # every gain matters over these 2 h
 
 
+@pytest.mark.slow
 def test_unknown_key_and_missing_dispersions_are_clear_errors():
     sc = load_scenario("keeping", ["duration_h=1", "campaign.dt_s=17"])
     with pytest.raises(TuningError, match="params: 'disturbance_known' is not a continuous"):
@@ -149,6 +152,7 @@ def _pd_scenario(kd=3e-3):
     )
 
 
+@pytest.mark.slow
 def test_tune_finds_the_closed_form_optimum_of_a_user_law(tmp_path):
     """e'' + kd e' + kp e = 0 from e(0) = 1 m: int e^2 dt = (kd^2 + kp) / (2 kd kp), least at
     kd = sqrt(kp) (damping ratio 1/2). The tuner, through the user's registered law, finds it."""
@@ -174,6 +178,7 @@ def test_tune_finds_the_closed_form_optimum_of_a_user_law(tmp_path):
     assert (tmp_path / "tuning.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_public_cost_and_grad_of_a_user_law_is_the_closed_form_derivative():
     """`coulomb_formation.cost_and_grad` through the user's registered PD law: J = int e^2 dt / T
     = (kd^2 + kp) / (2 kd kp T), dJ/dkd = (1 / kp - 1 / kd^2) / (2 T), at kd = 3e-3."""
@@ -214,6 +219,7 @@ def _pd_toml(tmp_path):
     return path
 
 
+@pytest.mark.slow
 def test_cli_tune_writes_a_scenario_that_loads(tmp_path, runner):
     """``coulomb tune FILE --out DIR`` on a user's registered law (reduced model only): the
     three outputs, written atomically (no temporary file left), a tuned.toml that
@@ -236,6 +242,7 @@ def test_cli_tune_writes_a_scenario_that_loads(tmp_path, runner):
     assert again.exit_code == 2 and "already holds results" in again.output
 
 
+@pytest.mark.slow
 def test_cli_tune_bad_input_is_one_line_naming_the_key(tmp_path, runner):
     pd = str(_pd_toml(tmp_path))
     cases = [
@@ -273,6 +280,7 @@ def test_modulation_floor_zero_is_the_law_without_it():
         assert float(size_exponent(x, st, w)) == float(law)
 
 
+@pytest.mark.slow
 def test_modulation_floor_is_the_least_modulation_depth():
     """Over one libration cycle theta = A cos u, theta' = -2 W A sin u (sigma = -sin 2u), the
     peak of phi is kappa_theta (F + f (1 - F)): kappa_theta f far below A_off, kappa_theta
@@ -290,6 +298,7 @@ def test_modulation_floor_is_the_least_modulation_depth():
         assert peak == pytest.approx(0.3 * (f + 0.05 * (1 - f) * smooth), rel=1e-5)
 
 
+@pytest.mark.slow
 def test_bounded_gain_variables_stay_inside_and_have_the_right_slope():
     """The optimiser's variables: log gains above a lower bound, the logistic between two
     (modulation_floor in [0, 1]); dg/dz against central differences."""
