@@ -201,3 +201,18 @@ def test_run_with_a_plugin_file(runner, tmp_path):
     info = json.loads((out / "summary.json").read_text())
     assert info["controller"] == "length-pd" and info["status"] == "completed"
     assert abs(info["final"]["l12"] - 40.0) < abs(41.0 - 40.0)  # the PD pulls l12 in
+
+
+def _description(name: str) -> str:
+    return get_controller(name).description
+
+
+@pytest.mark.slow
+def test_campaign_worker_processes_import_the_plugin_files(tmp_path):
+    """The spawned processes of ``coulomb montecarlo --workers N`` know a --plugin controller."""
+    from coulomb_formation.campaign.executors import worker_pool
+
+    plugins.load_plugin_file(write_plugin(tmp_path, "plug-worker"))
+    with worker_pool(1) as pool:
+        described = pool.submit(_description, "plug-worker").result(timeout=300)
+    assert described == "fixed products from a plugin file"

@@ -180,6 +180,23 @@ def run_here(todo, compute, finished, threads: int, watchdog: Watchdog) -> None:
         writer.shutdown(wait=True)
 
 
+def worker_pool(workers: int):
+    """A pool of ``workers`` spawned processes, each of which imports the plugin files of this
+    process first (``--plugin``, `control.plugins.loaded_plugin_files`), so that their
+    controllers are known there; installed ones are found through their entry points."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from coulomb_formation.control.plugins import load_plugin_files, loaded_plugin_files
+
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=load_plugin_files,
+        initargs=(loaded_plugin_files(),),
+    )
+
+
 def run_local_processes(
     workers: int, toml: str, seed: int, batch_size: int, todo, finished, watchdog: Watchdog
 ) -> None:
@@ -191,20 +208,9 @@ def run_local_processes(
     The ``watchdog`` times each batch from its submission (at most 2 x ``workers`` are queued);
     when it expires, or on any other error, the worker processes are terminated.
     """
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, wait
 
-    from coulomb_formation.control.plugins import load_plugin_files, loaded_plugin_files
-
-    context = multiprocessing.get_context("spawn")
-    # the plugin files of this process (--plugin) are imported by each worker first, so that
-    # their controllers are known there (installed ones are found through their entry points)
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=context,
-        initializer=load_plugin_files,
-        initargs=(loaded_plugin_files(),),
-    )
+    pool = worker_pool(workers)
     try:
         queue = deque(todo)
         running: dict[Any, int] = {}
