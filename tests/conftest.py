@@ -68,9 +68,13 @@ def truth_cli_run(tmp_path_factory, runner):
 
 @pytest.fixture(scope="session")
 def campaign_scenario():
+    """The built-in `paper` as it is (its [dispersions] are the README's, `DISPERSIONS`),
+    shortened."""
     from coulomb_formation.scenario import load_scenario
 
-    return load_scenario("paper", SHORT + DISPERSIONS)
+    sc = load_scenario("paper", SHORT)
+    assert sc == load_scenario("paper", SHORT + DISPERSIONS)
+    return sc
 
 
 @pytest.fixture(scope="session")

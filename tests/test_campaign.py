@@ -43,7 +43,7 @@ def test_sampling_is_a_pure_function_of_seed_and_run(scenario):
     other = sample(scenario, SEED + 1, np.arange(10))
     assert not np.any(other["initial.l12"] == whole["initial.l12"])
     # A key's stream does not depend on which other keys are dispersed.
-    alone = load_scenario("paper", SHORT + DISPERSIONS[:1])
+    alone = load_scenario("paper", [*SHORT, "dispersions={}", DISPERSIONS[0]])
     assert np.array_equal(sample(alone, SEED, np.arange(10))["initial.l12"], whole["initial.l12"])
 
 
@@ -274,8 +274,10 @@ def test_auto_chooses_per_scenario():
 
 def test_dispersed_model_parameters_reach_every_leaf():
     sc = load_scenario(
-        "paper", SHORT + ['dispersions."physics.debye_length_m"={dist="uniform",low=100,high=200}']
-    )
+        "paper",
+        [*SHORT, "dispersions={}",
+         'dispersions."physics.debye_length_m"={dist="uniform",low=100,high=200}'],
+    )  # fmt: skip
     plan, _ = campaign.plan_for(sc, 2)
     (targets,) = plan.targets
     assert len(targets) == 2  # the plant's params and the controller's copy

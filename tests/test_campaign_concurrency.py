@@ -99,10 +99,11 @@ def test_truth_model_keeping_campaign_with_two_threads_completes(tmp_path):
     (`test_keeping_batch_programs_hold_no_lapack_call`).
     """
     store = tmp_path / "mc.zarr"
+    # keeping's own [dispersions]: the campaign as it comes
     rc, out, err = _coulomb(
         ["montecarlo", "keeping", "--runs", "200", "--batch-size", "100", "--seed", "2",
          "--threads", "2", "--out", str(store), "--set", "duration_h=3",
-         "--set", "output_dt_s=600", "--set", "formation.model=cartesian", *_set(DISPERSIONS)]
+         "--set", "output_dt_s=600", "--set", "formation.model=cartesian"]
     )  # fmt: skip
     assert rc == 0, err
     assert "200 runs (0 failed)" in out

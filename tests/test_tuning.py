@@ -97,7 +97,7 @@ def test_gradient_matches_central_differences(keeping_problem, point):
 
 
 def test_unknown_key_and_missing_dispersions_are_clear_errors():
-    sc = load_scenario("keeping", ["duration_h=1", "campaign.dt_s=17"])
+    sc = load_scenario("keeping", ["duration_h=1", "campaign.dt_s=17", "dispersions={}"])
     with pytest.raises(TuningError, match="params: 'disturbance_known' is not a continuous"):
         TuningProblem(sc, params=["disturbance_known"])
     with pytest.raises(TuningError, match=r"runs: 4 dispersed runs need a \[dispersions\]"):

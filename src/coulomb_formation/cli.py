@@ -235,14 +235,20 @@ def montecarlo(
     batches computed so far are in the store and the same command with --resume completes it.
     """
     from coulomb_formation.campaign import run_campaign, run_statuses
+    from coulomb_formation.reporting.progress import CampaignProgress
     from coulomb_formation.scenario import load_scenario
 
     sc = load_scenario(scenario, set_ or [])
     if not sc.dispersions:
-        raise UserError(f"scenario {sc.name!r} has no [dispersions] table")
+        l12 = sc.initial.l12
+        raise UserError(
+            f"scenario {sc.name!r} has no [dispersions] table: add one to the file, or give "
+            f'each dispersed key with --set, e.g. --set \'dispersions."initial.l12"='
+            f'{{dist="uniform",low={l12 - 0.5:g},high={l12 + 0.5:g}}}\' (docs/monte-carlo.md)'
+        )
     store = out if out is not None else Path("runs") / f"{sc.name}-mc.zarr"
     start = time.perf_counter()
-    with _campaign_progress(runs) as on_batch:
+    with CampaignProgress(runs, console) as progress:
         run_campaign(
             sc,
             runs,
@@ -251,7 +257,7 @@ def montecarlo(
             batch_size=batch_size,
             resume=resume,
             scheduler=scheduler,
-            on_batch=on_batch,
+            on_batch=progress.update,
             workers=workers,
             threads=threads,
             stall_timeout_s=stall_timeout,
@@ -326,17 +332,26 @@ def campaign_report(
     angle_tol_rad: Annotated[
         float | None, typer.Option(help="success tolerance on theta, psi (default campaign.)")
     ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="overwrite a report already in --out")
+    ] = False,
 ) -> None:
     """Success rate, settling times, peak charges/potentials, final errors and percentile
     envelopes of a campaign: summary.md, summary.csv, runs.csv, PNG figures and report.html
     (interactive: envelopes, histograms, a run picker)."""
     from coulomb_formation.reporting.campaign_report import campaign_report as report
+    from coulomb_formation.reporting.campaign_report import display_rows
 
     folder = (
         out if out is not None else store.with_name(store.name.removesuffix(".zarr") + "-report")
     )
     rep = report(
-        store, folder, radius_m=radius_m, length_tol_m=length_tol_m, angle_tol_rad=angle_tol_rad
+        store,
+        folder,
+        radius_m=radius_m,
+        length_tol_m=length_tol_m,
+        angle_tol_rad=angle_tol_rad,
+        force=force,
     )
     used = ", ".join(f"{k} {v}" for k, v in rep.integrators.items())
     table = Table(
@@ -345,49 +360,10 @@ def campaign_report(
     )
     for col in ("statistic", "unit", "p5", "median", "p95", "max"):
         table.add_column(col, justify="left" if col in ("statistic", "unit") else "right")
-    for name, unit, *values in rep.summary:
+    for name, unit, *values in display_rows(rep.summary):
         table.add_row(name, unit, *(f"{v:.4g}" for v in values))
     console.print(table)
     console.print(f"success rate {100 * rep.success_rate:.1f} %; report in [bold]{folder}[/bold]")
-
-
-def _campaign_progress(total: int):
-    """A rich progress bar (runs, runs/s, ETA) on a terminal; nothing otherwise."""
-    import contextlib
-
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    @contextlib.contextmanager
-    def bar():
-        if not console.is_terminal:
-            yield None
-            return
-        columns = (
-            TextColumn("runs"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[rate]}"),
-            TimeElapsedColumn(),
-            TextColumn("ETA"),
-            TimeRemainingColumn(),
-        )
-        with Progress(*columns, console=console) as progress:
-            task = progress.add_task("runs", total=total, rate="")
-
-            def update(p):
-                rate = f"{p.runs_done / p.elapsed_s:.1f} runs/s" if p.elapsed_s > 0 else ""
-                progress.update(task, completed=p.runs_done, rate=rate)
-
-            yield update
-
-    return bar()
 
 
 @app.command("list")

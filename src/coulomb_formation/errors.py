@@ -97,10 +97,16 @@ class CampaignStalled(CoulombError):
         self.limit_s = limit_s
 
 
-def did_you_mean(word: str, known: Iterable[str]) -> str:
-    """`` did you mean 'x'?`` for the closest of ``known`` (difflib ratio >= 0.6), else ``''``."""
+def closest(word: str, known: Iterable[str]) -> str | None:
+    """The closest of ``known`` to ``word`` (difflib ratio >= 0.6), else None."""
     close = difflib.get_close_matches(str(word), [str(k) for k in known], n=1, cutoff=0.6)
-    return f"; did you mean {close[0]!r}?" if close else ""
+    return close[0] if close else None
+
+
+def did_you_mean(word: str, known: Iterable[str]) -> str:
+    """`` did you mean 'x'?`` for the closest of ``known`` (`closest`), else ``''``."""
+    close = closest(word, known)
+    return f"; did you mean {close!r}?" if close else ""
 
 
 def unknown_name(what: str, name: str, known: Iterable[str]) -> str:

@@ -5,7 +5,8 @@ Dimensions ``run`` and ``time``; the variables of a single run's result.nc with 
 dotted path, ``status`` ("ok", "failed", "pending"), ``failure_reason``, ``solver_steps``,
 ``integrator`` (which produced the run), ``resolved`` and ``error_estimate`` (`batch`);
 the attributes hold the seed, the number of runs and the `Plan.fingerprint` (the scenario's
-TOML, batch size, integrator, step). `create_store` writes the metadata and fill values;
+TOML, batch size, integrator, step). `create_store` writes the metadata (consolidated, so that
+``xr.open_zarr(STORE)`` reads it in one go, without a warning) and fill values;
 `write_batch` writes one batch's region and then its ``batch_done`` flag, so a resumed campaign
 (`check_store`) recomputes exactly the batches whose flag is unset.
 """
@@ -13,6 +14,7 @@ TOML, batch size, integrator, step). `create_store` writes the metadata and fill
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -155,7 +157,12 @@ def create_store(path: Path, plan: Plan, seed: int, n_runs: int) -> None:
         dispersed_keys=list(plan.keys),
         **plan.fingerprint(),
     )
-    ds.to_zarr(path, mode="w-", compute=False, consolidated=False, encoding=encoding)
+    # Consolidated metadata (the batches write data only, so it stays true): xarray opens the
+    # store without its "failed to open with consolidated metadata" warning. zarr warns that
+    # consolidated metadata is not in the v3 specification; zarr-python and xarray read it.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part")
+        ds.to_zarr(path, mode="w-", compute=False, consolidated=True, encoding=encoding)
 
 
 def check_store(path: Path, plan: Plan, seed: int, n_runs: int) -> np.ndarray:

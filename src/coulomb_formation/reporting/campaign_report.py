@@ -3,21 +3,26 @@
 Definitions (all from the store and the scenario TOML it carries):
 
 * error e_k(t) = |x_k(t) - x_k,d| for k = theta, psi (rad) and l12, l23 (m), x_d = [target].
-* success: the run finished (status "ok") and at the final time both length errors are at most
-  ``length_tol_m`` and both angle errors at most ``angle_tol_rad`` (scenario ``[campaign]``,
-  or the CLI options).
+* success: the run finished (status "ok") and over the last `metrics.WINDOW_H` = 6 h of the
+  run (the whole run if shorter) the largest length errors are at most ``length_tol_m`` and the
+  largest angle errors at most ``angle_tol_rad`` (scenario ``[campaign]``, or the CLI options):
+  `metrics.window_max_abs_of`, the steady-state measure of ``coulomb reproduce`` and its
+  keeping tables, so that a librating angle is not judged by the phase it ends on.
 * settling time: the first output time after which all four errors stay within those
   tolerances to the end (NaN if never; `metrics.settling_time_s`); ``length_settling_time_s``
-  uses the two lengths only.
+  uses the two lengths only. Both are output times: quantised by the output grid
+  (``output_dt_s``).
 * peak charge: max over time and craft of |q_i| (C); peak potential: the potential of a sphere of
   radius R carrying it, V = k_c q / (R (1 + R/lambda)) (physics/coulomb.py), with R =
   formation.radius_m of the scenario unless given.
 * envelopes: 5, 25, 50, 75, 95 % percentiles over the successful-or-not finished runs at each
   output time.
 
-Writes ``summary.md``, ``summary.csv`` (one row per statistic), ``runs.csv`` (one row per run),
-``envelopes.png``, ``distributions.png`` and ``report.html``: the interactive page of the same
-numbers (`html.campaign_page`: envelopes, histograms, a run picker, the tables).
+Writes `REPORT_FILES`: ``summary.md``, ``summary.csv`` (one row per statistic), ``runs.csv``
+(one row per run), ``envelopes.png``, ``distributions.png`` (`campaign_figures`) and
+``report.html``: the interactive page of the same numbers (`html.campaign_page`: envelopes,
+histograms, a run picker, the tables). A folder that holds any of them is not overwritten
+unless ``force`` (`results.check_output_folder`, the rule of ``coulomb run``).
 """
 
 from __future__ import annotations
@@ -32,12 +37,18 @@ import xarray as xr
 
 from coulomb_formation.campaign import open_campaign
 from coulomb_formation.physics.coulomb import sphere_potential
-from coulomb_formation.reporting.figures import COORDS, distributions_figure, envelopes_figure
-from coulomb_formation.reporting.html import HISTOGRAMS, campaign_page, write_page
-from coulomb_formation.reporting.metrics import settling_time_s
+from coulomb_formation.reporting import units
+from coulomb_formation.reporting.campaign_figures import Panel, save_distributions
+from coulomb_formation.reporting.figures import COORDS, envelopes_figure
+from coulomb_formation.reporting.html import campaign_page, write_page
+from coulomb_formation.reporting.metrics import WINDOW_H, settling_time_s, window_max_abs_of
+from coulomb_formation.results import check_output_folder
 from coulomb_formation.scenario import Scenario, validate_scenario
 
 PERCENTILES = (5, 25, 50, 75, 95)
+#: The files of a report (a folder holding any of them is not overwritten without ``force``).
+REPORT_FILES = ("summary.md", "summary.csv", "runs.csv", "envelopes.png", "distributions.png",
+                "report.html")  # fmt: skip
 
 
 @dataclass
@@ -74,6 +85,34 @@ def integrators_line(ds: xr.Dataset) -> str:
     return f"Integrators: {parts} ({resolved} re-solved: error estimate above the guarantee)."
 
 
+def tolerances(
+    sc: Scenario, length_tol_m: float | None = None, angle_tol_rad: float | None = None
+) -> tuple[float, float]:
+    """The success tolerances (m, rad): those given, else the scenario's ``[campaign]``."""
+    return (
+        sc.campaign.length_tol_m if length_tol_m is None else length_tol_m,
+        sc.campaign.angle_tol_rad if angle_tol_rad is None else angle_tol_rad,
+    )
+
+
+#: Display kind (`reporting.units`) of each SI unit of the summary rows.
+_KINDS = {"s": "time", "C": "charge", "V": "potential", "rad": "angle", "m": "length"}
+
+
+def display_rows(summary) -> list[tuple[str, str, float, float, float, float]]:
+    """The summary rows (SI, as summary.csv) in display units (`reporting.units`): what the
+    Markdown summary and the command's table show."""
+    out = []
+    for name, unit, *values in summary:
+        kind = _KINDS.get(unit)
+        if kind is None:
+            out.append((name, unit, *values))
+        else:
+            shown = [float(units.to_display(kind, v)) for v in values]
+            out.append((name, units.unit(kind).symbol, *shown))
+    return out
+
+
 def campaign_statistics(
     ds: xr.Dataset,
     *,
@@ -83,8 +122,7 @@ def campaign_statistics(
 ) -> tuple[Scenario, dict[str, np.ndarray], float]:
     """Per-run statistics (see the module docstring) and the success rate over all N runs."""
     sc = validate_scenario(tomllib.loads(ds.attrs["scenario_toml"]))
-    length_tol = length_tol_m if length_tol_m is not None else sc.campaign.length_tol_m
-    angle_tol = angle_tol_rad if angle_tol_rad is not None else sc.campaign.angle_tol_rad
+    length_tol, angle_tol = tolerances(sc, length_tol_m, angle_tol_rad)
     radius = radius_m if radius_m is not None else sc.formation.radius_m
     target = dict(zip(("theta", "psi", "l12", "l23"), sc.target.as_list(), strict=True))
     time_s = ds["time"].values
@@ -95,7 +133,8 @@ def campaign_statistics(
     within = {k: errs[k] <= tol[k] for k in errs}
     all_in = within["theta"] & within["psi"] & within["l12"] & within["l23"]
     len_in = within["l12"] & within["l23"]
-    final_ok = np.array(all_in[:, -1]) & ok
+    window = {k: window_max_abs_of(time_s, errs[k]) for k in errs}  # NaN: a non-finite sample
+    success = ok & np.all([window[k] <= tol[k] for k in errs], axis=0)
     q = np.stack([np.abs(ds[f"q{i}"].values) for i in (1, 2, 3)])
     with np.errstate(all="ignore"):
         peak_q = np.where(
@@ -109,7 +148,8 @@ def campaign_statistics(
     per_run = {
         "run": ds["run"].values,
         "status": status,
-        "success": final_ok,
+        "success": success,
+        **{f"window_max_error_{k}": np.where(ok, window[k], np.nan) for k, _ in COORDS},
         **{f"final_error_{k}": errs[k][:, -1] for k, _ in COORDS},
         "settling_time_s": np.where(ok, settling_time_s(time_s, all_in), np.nan),
         "length_settling_time_s": np.where(ok, settling_time_s(time_s, len_in), np.nan),
@@ -119,7 +159,7 @@ def campaign_statistics(
     }
     for key in ds.attrs.get("dispersed_keys", []):
         per_run[key] = ds[key].values
-    return sc, per_run, float(final_ok.mean())
+    return sc, per_run, float(success.mean())
 
 
 def envelopes(ds: xr.Dataset) -> dict[str, np.ndarray]:
@@ -143,10 +183,13 @@ def campaign_report(
     radius_m: float | None = None,
     length_tol_m: float | None = None,
     angle_tol_rad: float | None = None,
+    force: bool = False,
 ) -> CampaignReport:
-    """Statistics, tables and figures of the campaign in ``store``, written to ``out``."""
-    ds = open_campaign(store).load()
+    """Statistics, tables and figures of the campaign in ``store``, written to ``out``
+    (`OutputExistsError` where ``out`` holds a report already, unless ``force``)."""
     folder = Path(out)
+    check_output_folder(folder, force=force, names=REPORT_FILES)
+    ds = open_campaign(store).load()
     folder.mkdir(parents=True, exist_ok=True)
     sc, per_run, rate = campaign_statistics(
         ds, radius_m=radius_m, length_tol_m=length_tol_m, angle_tol_rad=angle_tol_rad
@@ -155,6 +198,7 @@ def campaign_report(
     summary = []
     units = {"settling_time_s": "s", "length_settling_time_s": "s", "peak_charge_C": "C",
              "peak_potential_V": "V", "realizable_fraction": "1"} | {
+                 f"window_max_error_{k}": u for k, u in COORDS} | {
                  f"final_error_{k}": u for k, u in COORDS}  # fmt: skip
     for name, unit in units.items():
         v = per_run[name][np.isfinite(per_run[name])]
@@ -163,9 +207,10 @@ def campaign_report(
         )
         summary.append((name, unit, *stats))
     files = [folder / "summary.md", folder / "summary.csv", folder / "runs.csv"]
-    _write_tables(files, per_run, summary, rate, ds, sc)
+    tols = tolerances(sc, length_tol_m, angle_tol_rad)
+    _write_tables(files, per_run, summary, rate, ds, tols)
     bands = envelopes(ds)
-    files += _figures(folder, ds, per_run, bands)
+    files += _figures(folder, ds, sc, per_run, bands, tols)
     page = campaign_page(ds, per_run, bands, percentiles=PERCENTILES, success_rate=rate,
                          summary_rows=summary)  # fmt: skip
     files.append(write_page(folder / "report.html", page))
@@ -182,10 +227,13 @@ def campaign_report(
     )
 
 
-def _write_tables(files, per_run, summary, rate, ds, sc) -> None:
+def _write_tables(files, per_run, summary, rate, ds, tols) -> None:
     md, summary_csv, runs_csv = files
     status = per_run["status"]
     never = int(np.isnan(per_run["settling_time_s"][status == "ok"]).sum())
+    length_tol, angle_tol = tols
+    window_h = min(WINDOW_H, float(ds["time"].values[-1]) / 3600.0)
+    step_s = _output_step_s(ds)
     lines = [
         f"# Campaign report: {ds.attrs.get('scenario')} ({ds.sizes['run']} runs, seed "
         f"{ds.attrs.get('seed')})",
@@ -194,15 +242,18 @@ def _write_tables(files, per_run, summary, rate, ds, sc) -> None:
         f"{int((status == 'ok').sum())}, failed {int((status == 'failed').sum())}, pending "
         f"{int((status == 'pending').sum())}. {integrators_line(ds)}".rstrip(),
         "",
-        f"**Success rate: {100 * rate:.1f} %** (final |l - l_d| <= {sc.campaign.length_tol_m:g} m "
-        f"and |angle - angle_d| <= {sc.campaign.angle_tol_rad:g} rad, unless overridden; "
-        f"{never} finished runs never settle).",
+        f"**Success rate: {100 * rate:.1f} %**: runs whose largest errors over the last "
+        f"{window_h:g} h are within |l - l_d| <= {length_tol:g} m and |angle - angle_d| <= "
+        f"{angle_tol:g} rad (the maximum over the final window of `coulomb reproduce`). "
+        f"{never} finished runs never settle within these tolerances; settling times are output "
+        f"times, quantised by the output grid ({step_s:g} s).",
         "",
         "| statistic | unit | p5 | median | p95 | max |",
         "|---|---|---|---|---|---|",
     ]
     lines += [
-        f"| {n} | {u} | {a:.4g} | {b:.4g} | {c:.4g} | {d:.4g} |" for n, u, a, b, c, d in summary
+        f"| {n} | {u} | {a:.4g} | {b:.4g} | {c:.4g} | {d:.4g} |"
+        for n, u, a, b, c, d in display_rows(summary)
     ]
     lines += [
         "",
@@ -227,9 +278,45 @@ def _write_tables(files, per_run, summary, rate, ds, sc) -> None:
             w.writerow([per_run[k][i] for k in keys])
 
 
-def _figures(folder: Path, ds: xr.Dataset, per_run, bands) -> list[Path]:
+def _output_step_s(ds: xr.Dataset) -> float:
+    """The store's output step, s (the grid that quantises settling times)."""
+    t = ds["time"].values
+    return float(np.median(np.diff(t))) if t.size > 1 else 0.0
+
+
+def distribution_panels(ds: xr.Dataset, sc: Scenario, tols: tuple[float, float]) -> list[Panel]:
+    """The panels of distributions.png: settling times (quantised by the output grid), peak
+    charge and potential, the final-window maxima of the theta and l12 errors."""
+    window_h = min(WINDOW_H, float(ds["time"].values[-1]) / 3600.0)
+    grid = f"output times: steps of {_output_step_s(ds):g} s"
+    length_tol, angle_tol = tols
+    return [
+        Panel("settling_time_s", "settling time", "time", note=grid,
+              empty=f"no run settles: the four errors are never all within {length_tol:g} m / "
+                    f"{angle_tol:g} rad to the end"),
+        Panel("length_settling_time_s", "length settling time", "time", note=grid,
+              empty=f"no run's lengths settle within {length_tol:g} m"),
+        Panel("peak_charge_C", "peak |q|", "charge",
+              empty="no realizable sample: no real charges"),
+        Panel("peak_potential_V", "peak sphere potential", "potential",
+              note=f"sphere radius {sc.formation.radius_m:g} m",
+              empty="no realizable sample: no real charges"),
+        Panel("window_max_error_theta", f"max |θ − θ_d| over the last {window_h:g} h", "angle",
+              scale_si=1.0),
+        Panel("window_max_error_l12", f"max |l12 − l12_d| over the last {window_h:g} h", "length",
+              scale_si=sc.target.l12),
+    ]  # fmt: skip
+
+
+def _figures(folder: Path, ds: xr.Dataset, sc, per_run, bands, tols) -> list[Path]:
     hours = ds["time"].values / 3600.0
     title = f"{ds.attrs.get('scenario')}: percentile envelopes over {ds.sizes['run']} runs"
     env_png = envelopes_figure(hours, bands, folder / "envelopes.png", title)
-    dist_png = distributions_figure(per_run, list(HISTOGRAMS), folder / "distributions.png")
+    n_ok = int((per_run["status"] == "ok").sum())
+    dist_png = save_distributions(
+        per_run,
+        distribution_panels(ds, sc, tols),
+        f"{ds.attrs.get('scenario')}: {ds.sizes['run']} runs ({n_ok} ok)",
+        folder / "distributions.png",
+    )
     return [env_png, dist_png]

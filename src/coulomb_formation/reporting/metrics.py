@@ -55,12 +55,21 @@ def value_at(ds: xr.Dataset, name: str, t_s: float) -> float | None:
     return float(np.interp(t_s, t, ds[name].values))
 
 
+def window_max_abs_of(
+    time_s: np.ndarray, values: np.ndarray, hours: float = WINDOW_H
+) -> np.ndarray:
+    """max |values| over the samples at times >= t_end - ``hours`` (the whole run if shorter),
+    time on the last axis of ``values``: a scalar array for one run (time,), one value per run
+    for (run, time); NaN where a sample in the window is not finite. The steady-state measure
+    of the reproduction report, the keeping tables and campaign-report's success."""
+    t = np.asarray(time_s, dtype=float)
+    v = np.abs(np.asarray(values, dtype=float)[..., t >= t[-1] - hours * 3600.0])
+    return np.where(np.all(np.isfinite(v), axis=-1), np.max(v, axis=-1), np.nan)
+
+
 def window_max_abs(ds: xr.Dataset, values: np.ndarray, hours: float = WINDOW_H) -> float:
-    """max |values| over the last ``hours`` of the run (the whole run if shorter); NaN counts."""
-    t = ds["time"].values
-    sel = t >= t[-1] - hours * 3600.0
-    v = values[sel]
-    return float(np.max(np.abs(v))) if np.all(np.isfinite(v)) else math.nan
+    """max |values| over the last ``hours`` of the run ``ds`` (`window_max_abs_of`); NaN counts."""
+    return float(window_max_abs_of(ds["time"].values, values, hours))
 
 
 def first_time(ds: xr.Dataset, mask: np.ndarray) -> float | None:

@@ -1,4 +1,4 @@
-"""Progress of a long single run: simulated time, rate and ETA (``coulomb run``).
+"""Progress of a long single run (``coulomb run``) and of a campaign (``coulomb montecarlo``).
 
 How the progress is known: the run is solved in equal segments from Python (`run_segments`
 pieces of the output grid, each the same compiled program: ``simulate(sc, segments=N,
@@ -16,6 +16,11 @@ single line).
 
     >>> with RunProgress(sc.duration_h * 3600.0, label=sc.name) as progress:
     ...     ds = simulate(sc, segments=run_segments(sc), on_segment=progress.update)
+
+A campaign (`CampaignProgress`) reports after each batch written (`campaign.run.Progress`). Its
+first batch includes the compilation of the batch program (15-60 s, longer than a batch), so
+until it ends the line says ``compiling the batch program...``, and the rate and ETA come from
+the batches after it.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
 if TYPE_CHECKING:
+    from coulomb_formation.campaign.run import Progress as BatchProgress
     from coulomb_formation.scenario import Scenario
 
 #: A run shorter than this shows no progress.
@@ -178,3 +184,72 @@ class RunProgress:
             highlight=False,
             soft_wrap=True,  # one line in a log, however long
         )
+
+
+class CampaignProgress:
+    """Runs done of a campaign, the rate and the ETA; `update` after each batch written (the
+    ``on_batch`` of `campaign.run_campaign`). A bar on a terminal, nothing elsewhere.
+
+    Before the first batch is written the line says ``compiling the batch program...`` (the
+    first batch's time is mostly compilation); the rate (runs/s) and the ETA come from the
+    batches written after the first one, so that the compilation does not enter them.
+    """
+
+    def __init__(self, total: int, console: Console | None = None, clock=time.perf_counter):
+        self.total = int(total)
+        self.console = console or Console(stderr=True)
+        self.clock = clock
+        self.start = clock()
+        self.runs_done = 0
+        self.first: tuple[float, int] | None = None  # (wall, runs done) when batch 1 was written
+        self._progress: Progress | None = None
+        self._task: TaskID | None = None
+
+    def __enter__(self) -> CampaignProgress:
+        self.start = self.clock()
+        if self.console.is_terminal:
+            self._progress = Progress(
+                TextColumn("runs"),
+                BarColumn(),
+                TextColumn("{task.completed}/{task.total}"),
+                TextColumn("{task.fields[text]}"),
+                TimeElapsedColumn(),
+                console=self.console,
+            )
+            self._task = self._progress.add_task("runs", total=self.total, text=self.describe())
+            self._progress.start()
+        return self
+
+    def rate_runs_per_s(self) -> float | None:
+        """Runs per wall-clock second since the first batch was written; None before."""
+        if self.first is None:
+            return None
+        wall, runs = self.clock() - self.first[0], self.runs_done - self.first[1]
+        return runs / wall if wall > 0 and runs > 0 else None
+
+    def describe(self) -> str:
+        """``compiling the batch program...``, then ``12.3 runs/s, ETA 40 s`` (or
+        ``first batch after 21 s (compilation)`` until a second batch gives a rate)."""
+        if self.first is None:
+            return "compiling the batch program..."
+        rate = self.rate_runs_per_s()
+        if rate is None:
+            return f"first batch after {self.first[0] - self.start:.0f} s (compilation)"
+        return f"{rate:.3g} runs/s, ETA {(self.total - self.runs_done) / rate:.0f} s"
+
+    def update(self, progress: BatchProgress) -> None:
+        """A batch was written: ``progress.runs_done`` runs of the campaign are in the store."""
+        self.runs_done = int(progress.runs_done)
+        if self.first is None:
+            self.first = (self.clock(), self.runs_done)
+        if self._progress is not None and self._task is not None:
+            self._progress.update(self._task, completed=self.runs_done, text=self.describe())
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._progress is not None:
+            self._progress.stop()

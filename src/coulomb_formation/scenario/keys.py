@@ -51,6 +51,20 @@ def get_key(data: Mapping[str, Any], key: str) -> Any:
     return node
 
 
+def dotted_keys(data: Mapping[str, Any], prefix: str = "") -> list[str]:
+    """The dotted keys of every value (not table) of the nested mapping ``data``, in order:
+    ``["name", "orbit.mean_motion", ...]``; a part holding a dot is quoted (`split_key`)."""
+    out = []
+    for part, node in data.items():
+        name = f'"{part}"' if "." in str(part) else str(part)
+        key = f"{prefix}.{name}" if prefix else name
+        if isinstance(node, Mapping):
+            out += dotted_keys(node, key)
+        else:
+            out.append(key)
+    return out
+
+
 def set_key(
     data: MutableMapping[str, Any], key: str, value: Any, *, create_tables: bool = False
 ) -> None:

@@ -19,8 +19,9 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field
 
 from coulomb_formation.constants import COULOMB_CONSTANT_CODATA, GEO_MEAN_MOTION, MU_EARTH
+from coulomb_formation.errors import closest, did_you_mean
 from coulomb_formation.physics.electrostatics import craft_extents_m, layout_problems
-from coulomb_formation.scenario.keys import KeyPathError, get_key
+from coulomb_formation.scenario.keys import KeyPathError, dotted_keys, get_key, split_key
 from coulomb_formation.scenario.messages import ScenarioError, format_errors
 
 
@@ -336,6 +337,29 @@ _STRUCTURAL_KEYS = (
 )
 
 
+def _is_number(value: Any) -> bool:
+    """A value a dispersion can replace: an int or float, not a bool."""
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _closest_number_key(mapping: dict[str, Any], key: str, exc: KeyPathError) -> str:
+    """`` did you mean 'initial.l12'?`` for a dispersed key not in the scenario: the closest
+    numeric key of the table it names (``initial.l99``), or of the whole scenario where that
+    table does not exist (``intial.theta``); structural keys are never suggested."""
+    numeric = [
+        k
+        for k in dotted_keys(mapping)
+        if not any(k == s or k.startswith(s + ".") for s in _STRUCTURAL_KEYS)
+        and _is_number(get_key(mapping, k))
+    ]
+    parts = split_key(key)
+    if exc.prefix == key and len(parts) > 1:  # the table exists, its last part does not
+        table = key[: len(key) - len(parts[-1])]
+        name = closest(parts[-1], [k[len(table) :] for k in numeric if k.startswith(table)])
+        return f"; did you mean {table + name!r}?" if name else ""
+    return did_you_mean(key, numeric)
+
+
 class Campaign(_Section):
     """Monte Carlo settings (`coulomb_formation.campaign`). Defaults chosen by
     benchmarks/montecarlo.py.
@@ -365,7 +389,10 @@ class Campaign(_Section):
     dt_s: PositiveFinite | None = None
     start_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1200.0
     start_dt_s: PositiveFinite | None = None
-    batch_size: Annotated[int, Field(gt=0)] = 500
+    #: Runs per compiled batch. 100: a 500-run campaign reports progress 5 times and its 5
+    #: batches keep two compute threads busy; per run, batches of 100 were as fast as 250 and
+    #: 1.4-1.7x faster than 500 (warm, paper scenario, 24 h; docs/monte-carlo.md#batch-size).
+    batch_size: Annotated[int, Field(gt=0)] = 100
     length_tol_m: PositiveFinite = 0.01
     angle_tol_rad: PositiveFinite = 0.01
     error_angle_rad: PositiveFinite = Field(
@@ -513,9 +540,9 @@ class Scenario(_Section):
             mapping = self.model_dump(mode="python")
         try:
             node = get_key(mapping, key)
-        except KeyPathError:
-            return "no such key in the scenario"
-        if isinstance(node, bool) or not isinstance(node, int | float):
+        except KeyPathError as exc:
+            return "no such key in the scenario" + _closest_number_key(mapping, key, exc)
+        if not _is_number(node):
             return f"not a number (a {type(node).__name__}): only numeric keys can be dispersed"
         return None
 
