@@ -127,10 +127,18 @@ def test_campaign_progress_prints_nothing_in_a_log():
     assert out.getvalue() == ""
 
 
-def test_default_batch_size_reports_progress_on_500_runs():
-    from coulomb_formation.scenario import Campaign
+@pytest.mark.parametrize(
+    ("runs", "batch"), [(10_000, 500), (2_000, 500), (1_000, 250), (500, 100), (150, 100), (30, 30)]
+)
+def test_default_batch_size_gives_progress_and_keeps_large_batches(runs, batch):
+    """500 runs in 5 batches of 100 (progress after the compilation, two threads busy); large
+    campaigns in the batches of 500 that cost the least CPU per run; no padding below 100."""
+    from coulomb_formation.campaign.plan import batch_size_for
 
-    assert 500 / Campaign().batch_size >= 4
+    sc = load_scenario("paper")
+    assert batch_size_for(sc, runs) == batch
+    assert batch_size_for(sc, runs, batch_size=7) == 7  # --batch-size
+    assert batch_size_for(load_scenario("paper", ["campaign.batch_size=64"]), runs) == 64
 
 
 # --- campaign-report -------------------------------------------------------------------------

@@ -205,7 +205,11 @@ def montecarlo(
     seed: Annotated[int, typer.Option(help="random seed of the dispersions")] = 0,
     out: Annotated[Path | None, typer.Option(help="zarr store (default runs/NAME-mc.zarr)")] = None,
     batch_size: Annotated[
-        int | None, typer.Option(help="runs per compiled batch (default: campaign.batch_size)")
+        int | None,
+        typer.Option(
+            help="runs per compiled batch (default: campaign.batch_size, else 500, 250 or 100: "
+            "at least 4 batches when it can)"
+        ),
     ] = None,
     scheduler: Annotated[
         str | None, typer.Option(help="dask.distributed scheduler address, e.g. tcp://host:8786")

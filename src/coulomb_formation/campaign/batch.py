@@ -37,6 +37,7 @@ import numpy as np
 from coulomb_formation.campaign.plan import (
     FIXED_GRID,
     Plan,
+    batch_size_for,
     flat_field,
     jacobian,
     rest_state,
@@ -281,9 +282,12 @@ def _resolve(
     return out
 
 
-def plan_for(scenario: Scenario, batch_size: int | None = None) -> tuple[Plan, BatchProgram]:
-    """The campaign plan and its batch program (cached per scenario and batch size)."""
-    return _cached(scenario.to_toml(), int(batch_size or scenario.campaign.batch_size))
+def plan_for(
+    scenario: Scenario, batch_size: int | None = None, runs: int | None = None
+) -> tuple[Plan, BatchProgram]:
+    """The campaign plan and its batch program (cached per scenario and batch size); the batch
+    size is `plan.batch_size_for` of ``runs`` where neither it nor campaign.batch_size is given."""
+    return _cached(scenario.to_toml(), batch_size_for(scenario, runs, batch_size))
 
 
 def failure_reason(kind: int, t_end: float, code: int) -> str:

@@ -107,6 +107,37 @@ class LeafTarget:
     positions: tuple[int, ...]
 
 
+#: The batch sizes a campaign chooses from when none is given (`batch_size_for`), largest first.
+AUTO_BATCH_SIZES = (500, 250, 100)
+#: ... the largest that gives at least this many batches (progress, and work for two threads).
+MIN_BATCHES = 4
+
+
+def batch_size_for(
+    scenario: Scenario, runs: int | None = None, batch_size: int | None = None
+) -> int:
+    """Runs per batch: ``batch_size``, else ``campaign.batch_size``, else the largest of
+    `AUTO_BATCH_SIZES` that splits ``runs`` into at least `MIN_BATCHES` batches, else the
+    smallest (or ``runs``, if fewer: no padded runs); 500 when ``runs`` is not known.
+
+    Why (docs/monte-carlo.md#batch-size): a batch of 500 costs 4.8-5.1 ms of CPU per run
+    against 6.2-6.8 ms for 100 (paper scenario, 24 h, warm), and compiling takes 11-13 s of CPU
+    whatever the size; but one batch of 500 runs is one progress step after the compilation and
+    leaves the second compute thread idle. So 10 000 runs go in batches of 500, 1 000 in 250 and
+    500 in 100 (5 progress steps).
+    """
+    if batch_size:
+        return int(batch_size)
+    if scenario.campaign.batch_size is not None:
+        return int(scenario.campaign.batch_size)
+    if runs is None:
+        return AUTO_BATCH_SIZES[0]
+    for size in AUTO_BATCH_SIZES:
+        if math.ceil(runs / size) >= MIN_BATCHES:
+            return size
+    return min(int(runs), AUTO_BATCH_SIZES[-1])
+
+
 class Plan:
     """Everything that defines a campaign's compiled batch: fixed for the whole campaign."""
 
@@ -118,7 +149,7 @@ class Plan:
                 "not [[craft]] tables"
             )
         self.scenario = scenario
-        self.batch_size = int(batch_size or scenario.campaign.batch_size)
+        self.batch_size = batch_size_for(scenario, batch_size=batch_size)
         self.keys = list(scenario.dispersions)
         nominal = assemble(scenario)
         self.ts = nominal.ts

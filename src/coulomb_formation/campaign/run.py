@@ -52,7 +52,9 @@ def run_campaign(
     threads: int | None = None,
     stall_timeout_s: float | None = None,
 ) -> Path:
-    """Run (or resume) a campaign of ``runs`` dispersed runs into the zarr ``store``.
+    """Run (or resume) a campaign of ``runs`` dispersed runs into the zarr ``store``, in
+    batches of ``batch_size`` runs (default: campaign.batch_size, else `plan.batch_size_for`:
+    500, 250 or 100 runs, at least 4 batches when it can).
 
     ``scheduler``: None runs the batches on this machine: in this process with ``threads``
     compute threads (default: one per CPU core; written in order), or with ``workers`` > 1 in
@@ -71,7 +73,7 @@ def run_campaign(
     if stall_timeout_s is not None and not stall_timeout_s > 0:
         raise CampaignError(f"--stall-timeout must be a positive time in s (got {stall_timeout_s})")
     path = Path(store)
-    plan, _ = plan_for(scenario, batch_size)
+    plan, _ = plan_for(scenario, batch_size, runs)
     created: Future | None = None
     n_batches = math.ceil(runs / plan.batch_size)
     if path.exists():

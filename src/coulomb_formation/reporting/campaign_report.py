@@ -100,8 +100,9 @@ _KINDS = {"s": "time", "C": "charge", "V": "potential", "rad": "angle", "m": "le
 
 
 def display_rows(summary) -> list[tuple[str, str, float, float, float, float]]:
-    """The summary rows (SI, as summary.csv) in display units (`reporting.units`): what the
-    Markdown summary and the command's table show."""
+    """The summary rows (SI, as summary.csv) in display units (`reporting.units`), the SI unit
+    dropped from the name (``peak_charge_C`` -> ``peak_charge``, μC): what the Markdown summary
+    and the command's table show."""
     out = []
     for name, unit, *values in summary:
         kind = _KINDS.get(unit)
@@ -109,7 +110,7 @@ def display_rows(summary) -> list[tuple[str, str, float, float, float, float]]:
             out.append((name, unit, *values))
         else:
             shown = [float(units.to_display(kind, v)) for v in values]
-            out.append((name, units.unit(kind).symbol, *shown))
+            out.append((name.removesuffix(f"_{unit}"), units.unit(kind).symbol, *shown))
     return out
 
 
@@ -257,8 +258,10 @@ def _write_tables(files, per_run, summary, rate, ds, tols) -> None:
     ]
     lines += [
         "",
-        "Peak charge and potential are NaN for runs whose commanded products are never "
-        "realizable by real charges (realizable_fraction = 0: Q12 Q13 Q23 < 0 throughout).",
+        "Peak charge and potential: the largest |q| over the output samples where the "
+        "commanded products are realizable by real charges (realizable_fraction: the share "
+        "of such samples); NaN for a run with none (Q12 Q13 Q23 < 0 throughout). Tables in "
+        "display units; summary.csv and runs.csv in SI.",
         "",
         "Figures: envelopes.png (percentiles over time), distributions.png; the interactive "
         "page: report.html.",

@@ -380,8 +380,9 @@ class Campaign(_Section):
     every sample within ``error_angle_rad`` (angles) and ``error_length_m`` (lengths, positions);
     a run whose estimate is larger is re-solved by adaptive Dopri8 (rtol 1e-10) and labelled so
     in the store (docs/monte-carlo.md#accuracy).
-    Success (campaign-report): at the end |l12 - l12_d|, |l23 - l23_d| <= length_tol_m and
-    |theta - theta_d|, |psi - psi_d| <= angle_tol_rad.
+    Success (campaign-report): over the last 6 h of the run (`reporting.metrics.WINDOW_H`, the
+    steady-state window of ``coulomb reproduce``) |l12 - l12_d|, |l23 - l23_d| <= length_tol_m
+    and |theta - theta_d|, |psi - psi_d| <= angle_tol_rad.
     """
 
     integrator: Literal["auto", "fixed", "exponential", "adaptive"] = "auto"
@@ -389,10 +390,11 @@ class Campaign(_Section):
     dt_s: PositiveFinite | None = None
     start_s: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1200.0
     start_dt_s: PositiveFinite | None = None
-    #: Runs per compiled batch. 100: a 500-run campaign reports progress 5 times and its 5
-    #: batches keep two compute threads busy; per run, batches of 100 were as fast as 250 and
-    #: 1.4-1.7x faster than 500 (warm, paper scenario, 24 h; docs/monte-carlo.md#batch-size).
-    batch_size: Annotated[int, Field(gt=0)] = 100
+    batch_size: Annotated[int, Field(gt=0)] | None = Field(
+        None,
+        description="runs per compiled batch; none: chosen from the number of runs "
+        "(`campaign.plan.batch_size_for`: 500, 250 or 100, at least 4 batches when it can)",
+    )
     length_tol_m: PositiveFinite = 0.01
     angle_tol_rad: PositiveFinite = 0.01
     error_angle_rad: PositiveFinite = Field(
