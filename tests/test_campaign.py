@@ -371,17 +371,12 @@ def test_campaign_report_tables_and_figures(campaign_report_run, local_store):
     assert f"Integrators: etdrk4 {RUNS} (0 re-solved" in (out / "summary.md").read_text()
     assert f"integrators: etdrk4 {RUNS}, 0 re-solved" in " ".join(result.output.split())
     assert len((out / "runs.csv").read_text().splitlines()) == RUNS + 1
-    # After 30 min the lengths are within 1 m but not 1 mm: success depends on the tolerance.
+    # Success is judged on the maximum over the last 6 h (here the whole 0.5 h run, from the
+    # initial errors of up to 1.5 m and 1 m on): it depends on the tolerance
+    # (tests/test_campaign_out_of_box.py checks the window itself).
     _, per_run, strict = campaign_statistics(ds, length_tol_m=1e-3, angle_tol_rad=0.5)
-    _, _, loose = campaign_statistics(ds, length_tol_m=1.0, angle_tol_rad=0.5)
-    last = ds.isel(time=-1)
-    expected = np.mean(
-        (np.abs(last["l12"].values - 40.0) <= 1e-3)
-        & (np.abs(last["l23"].values - 30.0) <= 1e-3)
-        & (np.abs(last["theta"].values) <= 0.5)
-        & (np.abs(last["psi"].values) <= 0.5)
-    )
-    assert strict == expected
+    _, _, loose = campaign_statistics(ds, length_tol_m=2.0, angle_tol_rad=0.5)
+    assert strict == 0.0
     assert loose == 1.0
     # Peak charge and potential: |q| from the store, V = q / (4 pi eps0 R) in vacuum (R = 1 m),
     # with 4 pi eps0 = 1/k_c of the scenario (the paper's 8.99e9, not CODATA's 8.98755e9)
