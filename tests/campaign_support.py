@@ -8,3 +8,12 @@ DISPERSIONS = [
 ]
 SHORT = ["duration_h=0.5", "output_dt_s=300"]
 RUNS, BATCH, SEED = 10, 4, 7
+
+
+def assert_same_store(a, b):
+    """Two campaign stores hold the same campaign: identical but for the time they were made
+    (``created_utc``, provenance.attributes)."""
+    import xarray as xr
+
+    strip = {"created_utc": None}
+    xr.testing.assert_identical(a.assign_attrs(strip), b.assign_attrs(strip))

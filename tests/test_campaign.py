@@ -13,7 +13,7 @@ import tomllib
 import numpy as np
 import pytest
 import xarray as xr
-from campaign_support import BATCH, DISPERSIONS, RUNS, SEED, SHORT
+from campaign_support import BATCH, DISPERSIONS, RUNS, SEED, SHORT, assert_same_store
 
 from coulomb_formation import campaign
 from coulomb_formation.campaign import CampaignError, open_campaign, run_campaign, sample
@@ -131,7 +131,7 @@ def test_resume_after_a_crash_gives_the_uninterrupted_store(tmp_path, local_stor
     run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, resume=True,
                  on_batch=lambda p: resumed.append(p.batch))  # fmt: skip
     assert resumed == [2]  # only the missing batch is computed
-    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+    assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 def test_a_half_written_batch_is_recomputed(tmp_path, local_store, scenario):
@@ -146,7 +146,7 @@ def test_a_half_written_batch_is_recomputed(tmp_path, local_store, scenario):
     run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, resume=True,
                  on_batch=lambda p: resumed.append(p.batch))  # fmt: skip
     assert resumed == [1]
-    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+    assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 def test_other_batch_size_same_samples_results_to_round_off(tmp_path, local_store, scenario):
@@ -290,7 +290,7 @@ def test_dask_cluster_store_equals_local_store(tmp_path, local_store, scenario):
         n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
     ) as cluster, distributed.Client(cluster) as client:  # fmt: skip
         run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, scheduler=client)
-    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+    assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 def test_a_killed_dask_worker_loses_and_duplicates_no_runs(tmp_path, local_store, scenario):
@@ -323,7 +323,7 @@ def test_a_killed_dask_worker_loses_and_duplicates_no_runs(tmp_path, local_store
         killer.join()
     assert killed, "no worker was seen computing a batch"
     assert sorted(written) == [0, 1, 2]
-    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+    assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 def test_compute_threads_do_not_change_the_store(tmp_path, local_store, scenario):
@@ -331,14 +331,14 @@ def test_compute_threads_do_not_change_the_store(tmp_path, local_store, scenario
     for threads in (1, 3):
         path = tmp_path / f"threads{threads}.zarr"
         run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, threads=threads)
-        xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+        assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 def test_worker_processes_store_equals_local_store(tmp_path, local_store, scenario):
     """Batches computed in two spawned processes give the same store, bit for bit."""
     path = tmp_path / "workers.zarr"
     run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, workers=2)
-    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+    assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 def test_cli_montecarlo_non_tty_is_quiet(tmp_path, runner, local_store, scenario):
@@ -353,7 +353,7 @@ def test_cli_montecarlo_non_tty_is_quiet(tmp_path, runner, local_store, scenario
     assert result.exit_code == 0, result.output
     assert result.output.strip().splitlines() == [result.output.strip()]  # one line, no bar
     assert f"{RUNS} runs (0 failed)" in result.output
-    xr.testing.assert_identical(open_campaign(out).load(), local_store[1])
+    assert_same_store(open_campaign(out).load(), local_store[1])
     again = runner.invoke(app, args)
     assert again.exit_code == 2 and "--resume" in again.output  # a user error (docs/errors.md)
 

@@ -13,7 +13,7 @@ import warnings
 import numpy as np
 import pytest
 import xarray as xr
-from campaign_support import DISPERSIONS, RUNS
+from campaign_support import DISPERSIONS, RUNS, SHORT
 from rich.console import Console
 
 from coulomb_formation.cli import app
@@ -186,6 +186,15 @@ def test_success_is_the_maximum_over_the_final_window(campaign_store):
     np.testing.assert_allclose(
         per_run["window_max_error_l12"], _max_over_last_hours(ds, "l12", 40.0), rtol=0, atol=0
     )
+    # one definition: what `coulomb run` reports for a single run (summary.json's final window)
+    from coulomb_formation.reporting.metrics import final_window
+
+    sc = load_scenario(
+        "paper",
+        SHORT + [f"campaign.length_tol_m={length_tol}", f"campaign.angle_tol_rad={angle_tol}"],
+    )
+    singles = [final_window(ds.isel(run=i), sc)["within"] for i in range(ds.sizes["run"])]
+    assert singles == list(per_run["success"])
 
 
 @pytest.mark.slow

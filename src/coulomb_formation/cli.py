@@ -494,7 +494,8 @@ def campaign_report(
         + (f"; integrators: {used}, {rep.n_resolved} re-solved" if used else "")
     )
     for col in ("statistic", "unit", "p5", "median", "p95", "max"):
-        table.add_column(col, justify="left" if col in ("statistic", "unit") else "right")
+        left = col in ("statistic", "unit")
+        table.add_column(col, justify="left" if left else "right", no_wrap=col == "statistic")
     for name, unit, *values in display_rows(rep.summary):
         table.add_row(name, unit, *(f"{v:.4g}" for v in values))
     console.print(table)

@@ -33,7 +33,8 @@ class Panel:
     ``kind`` (`units.DISPLAY`), ``scale_si``: the size of the quantity it is an error or a peak
     of (e.g. the 40 m target length), for telling a constant at round-off from a spread; ``note``:
     a line under the axis label (e.g. the output grid that quantises a settling time);
-    ``empty``: why a panel without finite values is empty."""
+    ``empty``: why a panel without finite values is empty; ``step_si``: the grid of the values
+    (bars one step wide, centred on the grid, where that makes at most 60 bars)."""
 
     key: str
     name: str
@@ -41,6 +42,8 @@ class Panel:
     scale_si: float = 0.0
     note: str = ""
     empty: str = "no finite value"
+    #: the grid the values lie on (SI; e.g. the output step of a settling time): one bar per step
+    step_si: float = 0.0
 
 
 def constant_value(values: np.ndarray, scale: float = 0.0) -> float | None:
@@ -89,8 +92,13 @@ def distributions_figure(per_run: dict[str, np.ndarray], panels: list[Panel], ti
             ax.set_yticks([])
             continue
         v = units.to_display(p.kind, finite)
-        bins, span = histogram_bins(v, bins=int(np.clip(2 * np.sqrt(v.size), 5, 30)))
-        ax.hist(v, bins=bins, range=span)
+        step = float(units.to_display(p.kind, p.step_si)) if p.step_si else 0.0
+        if step and (v.max() - v.min()) / step <= 60:
+            edges = step * (np.arange(round(v.min() / step), round(v.max() / step) + 2) - 0.5)
+            ax.hist(v, bins=edges)
+        else:
+            bins, span = histogram_bins(v, bins=int(np.clip(2 * np.sqrt(v.size), 5, 30)))
+            ax.hist(v, bins=bins, range=span)
         ax.xaxis.set_major_locator(MaxNLocator(nbins=4))
         ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4), useOffset=True)

@@ -291,13 +291,14 @@ def distribution_panels(ds: xr.Dataset, sc: Scenario, tols: tuple[float, float])
     """The panels of distributions.png: settling times (quantised by the output grid), peak
     charge and potential, the final-window maxima of the theta and l12 errors."""
     window_h = min(WINDOW_H, float(ds["time"].values[-1]) / 3600.0)
-    grid = f"output times: steps of {_output_step_s(ds):g} s"
+    step = _output_step_s(ds)
+    grid = f"output times: steps of {step:g} s"
     length_tol, angle_tol = tols
     return [
-        Panel("settling_time_s", "settling time", "time", note=grid,
+        Panel("settling_time_s", "settling time", "time", note=grid, step_si=step,
               empty=f"no run settles: the four errors are never all within {length_tol:g} m / "
                     f"{angle_tol:g} rad to the end"),
-        Panel("length_settling_time_s", "length settling time", "time", note=grid,
+        Panel("length_settling_time_s", "length settling time", "time", note=grid, step_si=step,
               empty=f"no run's lengths settle within {length_tol:g} m"),
         Panel("peak_charge_C", "peak |q|", "charge",
               empty="no realizable sample: no real charges"),

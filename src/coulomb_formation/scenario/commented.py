@@ -31,6 +31,8 @@ def _models(annotation: Any) -> list[type[BaseModel]]:
     origin = typing.get_origin(annotation)
     if origin is typing.Annotated:
         return _models(typing.get_args(annotation)[0])
+    if origin is dict:  # user-named tables ([dispersions."initial.l12"]): the value's models
+        return _models(typing.get_args(annotation)[1])
     if origin in (typing.Union, types.UnionType, list):
         for arg in typing.get_args(annotation):
             out += _models(arg)

@@ -329,12 +329,15 @@ class Limits(_Section):
 MAX_OUTPUT_SAMPLES = 10_000_000
 
 
+_DIST = "uniform on [low, high) or normal (mean, std)"
+
+
 class UniformDispersion(_Section):
     """Uniform on [low, high)."""
 
-    dist: Literal["uniform"]
-    low: Finite
-    high: Finite
+    dist: Literal["uniform"] = Field(description=_DIST)
+    low: Finite = Field(description="lower bound, in the unit of the dispersed key")
+    high: Finite = Field(description="upper bound, in the unit of the dispersed key")
 
     @pydantic.model_validator(mode="after")
     def _ordered(self) -> UniformDispersion:
@@ -346,9 +349,11 @@ class UniformDispersion(_Section):
 class NormalDispersion(_Section):
     """Normal (Gaussian) with mean and standard deviation std >= 0."""
 
-    dist: Literal["normal"]
-    mean: Finite
-    std: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+    dist: Literal["normal"] = Field(description=_DIST)
+    mean: Finite = Field(description="mean, in the unit of the dispersed key")
+    std: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
+        description="standard deviation, in the unit of the dispersed key"
+    )
 
 
 Dispersion = Annotated[UniformDispersion | NormalDispersion, Field(discriminator="dist")]
