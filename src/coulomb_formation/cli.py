@@ -400,7 +400,7 @@ def montecarlo(
     status = run_statuses(store)
     failed = int((status == "failed").sum())
     wall = time.perf_counter() - start
-    typer.echo(f"{runs} runs ({failed} failed) in {store} ({wall:.1f} s, {runs / wall:.1f} runs/s)")
+    typer.echo(f"{runs} runs ({failed} failed) in {store} ({wall:.1f} s, {runs / wall:.3g} runs/s)")
 
 
 @app.command()
