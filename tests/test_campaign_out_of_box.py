@@ -15,6 +15,7 @@ import pytest
 import xarray as xr
 from campaign_support import DISPERSIONS, RUNS, SHORT
 from rich.console import Console
+from test_progress import Clock
 
 from coulomb_formation.cli import app
 from coulomb_formation.scenario import ScenarioError, load_scenario
@@ -88,14 +89,6 @@ def test_did_you_mean_never_suggests_a_key_that_cannot_be_dispersed():
     with pytest.raises(ScenarioError) as info:
         load_scenario("paper", ['dispersions."solver.rtl"={dist="normal",mean=1,std=1}'])
     assert "solver.rtol" not in str(info.value)
-
-
-class Clock:
-    def __init__(self):
-        self.t = 0.0
-
-    def __call__(self):
-        return self.t
 
 
 def test_campaign_progress_says_compiling_until_the_first_batch():
