@@ -28,6 +28,7 @@ unless ``force`` (`results.check_output_folder`, the rule of ``coulomb run``).
 from __future__ import annotations
 
 import csv
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,12 +37,18 @@ import numpy as np
 import xarray as xr
 
 from coulomb_formation.campaign import open_campaign
+from coulomb_formation.errors import UserError
 from coulomb_formation.physics.coulomb import sphere_potential
 from coulomb_formation.reporting import units
 from coulomb_formation.reporting.campaign_figures import Panel, save_distributions
 from coulomb_formation.reporting.figures import COORDS, envelopes_figure
 from coulomb_formation.reporting.html import campaign_page, write_page
-from coulomb_formation.reporting.metrics import WINDOW_H, settling_time_s, window_max_abs_of
+from coulomb_formation.reporting.metrics import (
+    WINDOW_H,
+    settling_time_s,
+    tolerances,
+    window_max_abs_of,
+)
 from coulomb_formation.results import check_output_folder
 from coulomb_formation.scenario import Scenario, validate_scenario
 
@@ -85,14 +92,20 @@ def integrators_line(ds: xr.Dataset) -> str:
     return f"Integrators: {parts} ({resolved} re-solved: error estimate above the guarantee)."
 
 
-def tolerances(
+def with_tolerances(
     sc: Scenario, length_tol_m: float | None = None, angle_tol_rad: float | None = None
-) -> tuple[float, float]:
-    """The success tolerances (m, rad): those given, else the scenario's ``[campaign]``."""
-    return (
-        sc.campaign.length_tol_m if length_tol_m is None else length_tol_m,
-        sc.campaign.angle_tol_rad if angle_tol_rad is None else angle_tol_rad,
-    )
+) -> Scenario:
+    """``sc`` with the success tolerances given (``--length-tol-m``, ``--angle-tol-rad``) in its
+    ``[campaign]``, so that `metrics.tolerances` and `metrics.final_window` judge with them."""
+    update = {
+        k: v
+        for k, v in (("length_tol_m", length_tol_m), ("angle_tol_rad", angle_tol_rad))
+        if v is not None
+    }
+    for key, value in update.items():
+        if not (math.isfinite(value) and value > 0):
+            raise UserError(f"--{key.replace('_', '-')}: a positive tolerance, not {value:g}")
+    return sc.model_copy(update={"campaign": sc.campaign.model_copy(update=update)})
 
 
 #: Display kind (`reporting.units`) of each SI unit of the summary rows.
@@ -121,16 +134,18 @@ def campaign_statistics(
     length_tol_m: float | None = None,
     angle_tol_rad: float | None = None,
 ) -> tuple[Scenario, dict[str, np.ndarray], float]:
-    """Per-run statistics (see the module docstring) and the success rate over all N runs."""
-    sc = validate_scenario(tomllib.loads(ds.attrs["scenario_toml"]))
-    length_tol, angle_tol = tolerances(sc, length_tol_m, angle_tol_rad)
+    """The store's scenario (with the tolerances given, `with_tolerances`), the per-run
+    statistics (see the module docstring) and the success rate over all N runs."""
+    sc = with_tolerances(
+        validate_scenario(tomllib.loads(ds.attrs["scenario_toml"])), length_tol_m, angle_tol_rad
+    )
     radius = radius_m if radius_m is not None else sc.formation.radius_m
     target = dict(zip(("theta", "psi", "l12", "l23"), sc.target.as_list(), strict=True))
     time_s = ds["time"].values
     status = np.array(ds["status"].values.tolist(), dtype=object)
     ok = status == "ok"
     errs = {k: np.abs(ds[k].values - target[k]) for k, _ in COORDS}
-    tol = {"theta": angle_tol, "psi": angle_tol, "l12": length_tol, "l23": length_tol}
+    tol = tolerances(sc)
     within = {k: errs[k] <= tol[k] for k in errs}
     all_in = within["theta"] & within["psi"] & within["l12"] & within["l23"]
     len_in = within["l12"] & within["l23"]
@@ -208,10 +223,9 @@ def campaign_report(
         )
         summary.append((name, unit, *stats))
     files = [folder / "summary.md", folder / "summary.csv", folder / "runs.csv"]
-    tols = tolerances(sc, length_tol_m, angle_tol_rad)
-    _write_tables(files, per_run, summary, rate, ds, tols)
+    _write_tables(files, per_run, summary, rate, ds, sc)
     bands = envelopes(ds)
-    files += _figures(folder, ds, sc, per_run, bands, tols)
+    files += _figures(folder, ds, sc, per_run, bands)
     page = campaign_page(ds, per_run, bands, percentiles=PERCENTILES, success_rate=rate,
                          summary_rows=summary)  # fmt: skip
     files.append(write_page(folder / "report.html", page))
@@ -228,11 +242,11 @@ def campaign_report(
     )
 
 
-def _write_tables(files, per_run, summary, rate, ds, tols) -> None:
+def _write_tables(files, per_run, summary, rate, ds, sc) -> None:
     md, summary_csv, runs_csv = files
     status = per_run["status"]
     never = int(np.isnan(per_run["settling_time_s"][status == "ok"]).sum())
-    length_tol, angle_tol = tols
+    length_tol, angle_tol = sc.campaign.length_tol_m, sc.campaign.angle_tol_rad
     window_h = min(WINDOW_H, float(ds["time"].values[-1]) / 3600.0)
     step_s = _output_step_s(ds)
     lines = [
@@ -287,13 +301,13 @@ def _output_step_s(ds: xr.Dataset) -> float:
     return float(np.median(np.diff(t))) if t.size > 1 else 0.0
 
 
-def distribution_panels(ds: xr.Dataset, sc: Scenario, tols: tuple[float, float]) -> list[Panel]:
+def distribution_panels(ds: xr.Dataset, sc: Scenario) -> list[Panel]:
     """The panels of distributions.png: settling times (quantised by the output grid), peak
     charge and potential, the final-window maxima of the theta and l12 errors."""
     window_h = min(WINDOW_H, float(ds["time"].values[-1]) / 3600.0)
     step = _output_step_s(ds)
     grid = f"output times: steps of {step:g} s"
-    length_tol, angle_tol = tols
+    length_tol, angle_tol = sc.campaign.length_tol_m, sc.campaign.angle_tol_rad
     return [
         Panel("settling_time_s", "settling time", "time", note=grid, step_si=step,
               empty=f"no run settles: the four errors are never all within {length_tol:g} m / "
@@ -312,14 +326,14 @@ def distribution_panels(ds: xr.Dataset, sc: Scenario, tols: tuple[float, float])
     ]  # fmt: skip
 
 
-def _figures(folder: Path, ds: xr.Dataset, sc, per_run, bands, tols) -> list[Path]:
+def _figures(folder: Path, ds: xr.Dataset, sc, per_run, bands) -> list[Path]:
     hours = ds["time"].values / 3600.0
     title = f"{ds.attrs.get('scenario')}: percentile envelopes over {ds.sizes['run']} runs"
     env_png = envelopes_figure(hours, bands, folder / "envelopes.png", title)
     n_ok = int((per_run["status"] == "ok").sum())
     dist_png = save_distributions(
         per_run,
-        distribution_panels(ds, sc, tols),
+        distribution_panels(ds, sc),
         f"{ds.attrs.get('scenario')}: {ds.sizes['run']} runs ({n_ok} ok)",
         folder / "distributions.png",
     )
