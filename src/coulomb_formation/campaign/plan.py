@@ -120,11 +120,11 @@ def batch_size_for(
     `AUTO_BATCH_SIZES` that splits ``runs`` into at least `MIN_BATCHES` batches, else the
     smallest (or ``runs``, if fewer: no padded runs); 500 when ``runs`` is not known.
 
-    Why (docs/monte-carlo.md#batch-size): a batch of 500 costs 4.8-5.1 ms of CPU per run
-    against 6.2-6.8 ms for 100 (paper scenario, 24 h, warm), and compiling takes 11-13 s of CPU
-    whatever the size; but one batch of 500 runs is one progress step after the compilation and
-    leaves the second compute thread idle. So 10 000 runs go in batches of 500, 1 000 in 250 and
-    500 in 100 (5 progress steps).
+    Why (docs/monte-carlo.md#batch-size-and-progress, benchmarks/batch_size.py): a batch of 500
+    costs 4.8-5.1 ms of CPU per run against 6.2-6.8 ms for 100 (paper scenario, 24 h, warm), and
+    compiling takes 11-13 s of CPU whatever the size; but one batch of 500 runs is one progress
+    step after the compilation and leaves the second compute thread idle. So 10 000 runs go in
+    batches of 500, 1 000 in 250 and 500 in 100 (5 progress steps).
     """
     if batch_size:
         return int(batch_size)
