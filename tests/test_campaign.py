@@ -13,7 +13,7 @@ import tomllib
 import numpy as np
 import pytest
 import xarray as xr
-from campaign_support import BATCH, DISPERSIONS, RUNS, SEED, SHORT
+from campaign_support import BATCH, DISPERSIONS, RUNS, SEED, SHORT, assert_same_store
 
 from coulomb_formation import campaign
 from coulomb_formation.campaign import CampaignError, open_campaign, run_campaign, sample
@@ -44,7 +44,7 @@ def test_sampling_is_a_pure_function_of_seed_and_run(scenario):
     other = sample(scenario, SEED + 1, np.arange(10))
     assert not np.any(other["initial.l12"] == whole["initial.l12"])
     # A key's stream does not depend on which other keys are dispersed.
-    alone = load_scenario("paper", SHORT + DISPERSIONS[:1])
+    alone = load_scenario("paper", [*SHORT, "dispersions={}", DISPERSIONS[0]])
     assert np.array_equal(sample(alone, SEED, np.arange(10))["initial.l12"], whole["initial.l12"])
 
 
@@ -136,7 +136,7 @@ def test_resume_after_a_crash_gives_the_uninterrupted_store(tmp_path, local_stor
     run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, resume=True,
                  on_batch=lambda p: resumed.append(p.batch))  # fmt: skip
     assert resumed == [2]  # only the missing batch is computed
-    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+    assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 @pytest.mark.slow
@@ -152,7 +152,7 @@ def test_a_half_written_batch_is_recomputed(tmp_path, local_store, scenario):
     run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, resume=True,
                  on_batch=lambda p: resumed.append(p.batch))  # fmt: skip
     assert resumed == [1]
-    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+    assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 @pytest.mark.slow
@@ -285,8 +285,10 @@ def test_auto_chooses_per_scenario():
 
 def test_dispersed_model_parameters_reach_every_leaf():
     sc = load_scenario(
-        "paper", SHORT + ['dispersions."physics.debye_length_m"={dist="uniform",low=100,high=200}']
-    )
+        "paper",
+        [*SHORT, "dispersions={}",
+         'dispersions."physics.debye_length_m"={dist="uniform",low=100,high=200}'],
+    )  # fmt: skip
     plan, _ = campaign.plan_for(sc, 2)
     (targets,) = plan.targets
     assert len(targets) == 2  # the plant's params and the controller's copy
@@ -300,7 +302,7 @@ def test_dask_cluster_store_equals_local_store(tmp_path, local_store, scenario):
         n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
     ) as cluster, distributed.Client(cluster) as client:  # fmt: skip
         run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, scheduler=client)
-    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+    assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 @pytest.mark.slow
@@ -334,7 +336,7 @@ def test_a_killed_dask_worker_loses_and_duplicates_no_runs(tmp_path, local_store
         killer.join()
     assert killed, "no worker was seen computing a batch"
     assert sorted(written) == [0, 1, 2]
-    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+    assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 @pytest.mark.slow
@@ -343,7 +345,7 @@ def test_compute_threads_do_not_change_the_store(tmp_path, local_store, scenario
     for threads in (1, 3):
         path = tmp_path / f"threads{threads}.zarr"
         run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, threads=threads)
-        xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+        assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 @pytest.mark.slow
@@ -351,7 +353,7 @@ def test_worker_processes_store_equals_local_store(tmp_path, local_store, scenar
     """Batches computed in two spawned processes give the same store, bit for bit."""
     path = tmp_path / "workers.zarr"
     run_campaign(scenario, RUNS, path, seed=SEED, batch_size=BATCH, workers=2)
-    xr.testing.assert_identical(open_campaign(path).load(), local_store[1])
+    assert_same_store(open_campaign(path).load(), local_store[1])
 
 
 @pytest.mark.slow
@@ -367,7 +369,7 @@ def test_cli_montecarlo_non_tty_is_quiet(tmp_path, runner, local_store, scenario
     assert result.exit_code == 0, result.output
     assert result.output.strip().splitlines() == [result.output.strip()]  # one line, no bar
     assert f"{RUNS} runs (0 failed)" in result.output
-    xr.testing.assert_identical(open_campaign(out).load(), local_store[1])
+    assert_same_store(open_campaign(out).load(), local_store[1])
     again = runner.invoke(app, args)
     assert again.exit_code == 2 and "--resume" in again.output  # a user error (docs/errors.md)
 
@@ -386,17 +388,12 @@ def test_campaign_report_tables_and_figures(campaign_report_run, local_store):
     assert f"Integrators: etdrk4 {RUNS} (0 re-solved" in (out / "summary.md").read_text()
     assert f"integrators: etdrk4 {RUNS}, 0 re-solved" in " ".join(result.output.split())
     assert len((out / "runs.csv").read_text().splitlines()) == RUNS + 1
-    # After 30 min the lengths are within 1 m but not 1 mm: success depends on the tolerance.
+    # Success is judged on the maximum over the last 6 h (here the whole 0.5 h run, from the
+    # initial errors of up to 1.5 m and 1 m on): it depends on the tolerance
+    # (tests/test_campaign_out_of_box.py checks the window itself).
     _, per_run, strict = campaign_statistics(ds, length_tol_m=1e-3, angle_tol_rad=0.5)
-    _, _, loose = campaign_statistics(ds, length_tol_m=1.0, angle_tol_rad=0.5)
-    last = ds.isel(time=-1)
-    expected = np.mean(
-        (np.abs(last["l12"].values - 40.0) <= 1e-3)
-        & (np.abs(last["l23"].values - 30.0) <= 1e-3)
-        & (np.abs(last["theta"].values) <= 0.5)
-        & (np.abs(last["psi"].values) <= 0.5)
-    )
-    assert strict == expected
+    _, _, loose = campaign_statistics(ds, length_tol_m=2.0, angle_tol_rad=0.5)
+    assert strict == 0.0
     assert loose == 1.0
     # Peak charge and potential: |q| from the store, V = q / (4 pi eps0 R) in vacuum (R = 1 m),
     # with 4 pi eps0 = 1/k_c of the scenario (the paper's 8.99e9, not CODATA's 8.98755e9)

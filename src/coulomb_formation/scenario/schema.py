@@ -19,7 +19,8 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field
 
 from coulomb_formation.constants import COULOMB_CONSTANT_CODATA, GEO_MEAN_MOTION, MU_EARTH
-from coulomb_formation.scenario.keys import KeyPathError, get_key
+from coulomb_formation.errors import closest, did_you_mean
+from coulomb_formation.scenario.keys import KeyPathError, dotted_keys, get_key, split_key
 from coulomb_formation.scenario.messages import ScenarioError, format_errors
 
 
@@ -328,12 +329,15 @@ class Limits(_Section):
 MAX_OUTPUT_SAMPLES = 10_000_000
 
 
+_DIST = "uniform on [low, high) or normal (mean, std)"
+
+
 class UniformDispersion(_Section):
     """Uniform on [low, high)."""
 
-    dist: Literal["uniform"]
-    low: Finite
-    high: Finite
+    dist: Literal["uniform"] = Field(description=_DIST)
+    low: Finite = Field(description="lower bound, in the unit of the dispersed key")
+    high: Finite = Field(description="upper bound, in the unit of the dispersed key")
 
     @pydantic.model_validator(mode="after")
     def _ordered(self) -> UniformDispersion:
@@ -345,9 +349,11 @@ class UniformDispersion(_Section):
 class NormalDispersion(_Section):
     """Normal (Gaussian) with mean and standard deviation std >= 0."""
 
-    dist: Literal["normal"]
-    mean: Finite
-    std: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+    dist: Literal["normal"] = Field(description=_DIST)
+    mean: Finite = Field(description="mean, in the unit of the dispersed key")
+    std: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
+        description="standard deviation, in the unit of the dispersed key"
+    )
 
 
 Dispersion = Annotated[UniformDispersion | NormalDispersion, Field(discriminator="dist")]
@@ -365,6 +371,29 @@ _STRUCTURAL_KEYS = (
     "controller.name",
     "disturbance.kind",
 )
+
+
+def _is_number(value: Any) -> bool:
+    """A value a dispersion can replace: an int or float, not a bool."""
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _closest_number_key(mapping: dict[str, Any], key: str, exc: KeyPathError) -> str:
+    """`` did you mean 'initial.l12'?`` for a dispersed key not in the scenario: the closest
+    numeric key of the table it names (``initial.l99``), or of the whole scenario where that
+    table does not exist (``intial.theta``); structural keys are never suggested."""
+    numeric = [
+        k
+        for k in dotted_keys(mapping)
+        if not any(k == s or k.startswith(s + ".") for s in _STRUCTURAL_KEYS)
+        and _is_number(get_key(mapping, k))
+    ]
+    parts = split_key(key)
+    if exc.prefix == key and len(parts) > 1:  # the table exists, its last part does not
+        table = key[: len(key) - len(parts[-1])]
+        name = closest(parts[-1], [k[len(table) :] for k in numeric if k.startswith(table)])
+        return f"; did you mean {table + name!r}?" if name else ""
+    return did_you_mean(key, numeric)
 
 
 class Campaign(_Section):
@@ -388,8 +417,9 @@ class Campaign(_Section):
     every sample within ``error_angle_rad`` (angles) and ``error_length_m`` (lengths, positions);
     a run whose estimate is larger is re-solved by adaptive Dopri8 (rtol 1e-10) and labelled so
     in the store (docs/monte-carlo.md#accuracy).
-    Success (campaign-report): at the end |l12 - l12_d|, |l23 - l23_d| <= length_tol_m and
-    |theta - theta_d|, |psi - psi_d| <= angle_tol_rad.
+    Success (campaign-report): over the last 6 h of the run (`reporting.metrics.WINDOW_H`, the
+    steady-state window of ``coulomb reproduce``) |l12 - l12_d|, |l23 - l23_d| <= length_tol_m
+    and |theta - theta_d|, |psi - psi_d| <= angle_tol_rad.
     """
 
     integrator: Literal["auto", "fixed", "exponential", "adaptive"] = Field(
@@ -405,7 +435,11 @@ class Campaign(_Section):
         "(None: 300 s for exponential, 1200 s for fixed)",
     )
     start_dt_s: PositiveFinite | None = Field(None, description="step during start_s, s")
-    batch_size: Annotated[int, Field(gt=0)] = Field(500, description="runs per compiled batch")
+    batch_size: Annotated[int, Field(gt=0)] | None = Field(
+        None,
+        description="runs per compiled batch; none: chosen from the number of runs "
+        "(`campaign.plan.batch_size_for`: 500, 250 or 100, at least 4 batches when it can)",
+    )
     length_tol_m: PositiveFinite = Field(
         0.01, description="tolerance on |l12 - l12_d|, |l23 - l23_d|, m"
     )
@@ -559,9 +593,9 @@ class Scenario(_Section):
             mapping = self.model_dump(mode="python")
         try:
             node = get_key(mapping, key)
-        except KeyPathError:
-            return "no such key in the scenario"
-        if isinstance(node, bool) or not isinstance(node, int | float):
+        except KeyPathError as exc:
+            return "no such key in the scenario" + _closest_number_key(mapping, key, exc)
+        if not _is_number(node):
             return f"not a number (a {type(node).__name__}): only numeric keys can be dispersed"
         return None
 
