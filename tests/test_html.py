@@ -240,7 +240,7 @@ def test_a_run_stopped_by_a_fault_and_four_craft_get_pages(paper, truth):
 def test_every_png_axis_has_a_unit(paper, monkeypatch, tmp_path):
     """The PNG figures (reporting/figures.py) of a run, of runs overlaid and of a campaign: a
     unit in parentheses on every axis label (a shared x axis: on the bottom row's)."""
-    from coulomb_formation.reporting import figures
+    from coulomb_formation.reporting import campaign_figures, figures
 
     saved = []
     monkeypatch.setattr(figures, "_save", lambda fig, path, dpi: saved.append(fig) or path)
@@ -250,11 +250,13 @@ def test_every_png_axis_has_a_unit(paper, monkeypatch, tmp_path):
     _, stats, _ = campaign_statistics(store)
     hours = store["time"].values / 3600
     figures.envelopes_figure(hours, envelopes(store), tmp_path / "e.png", "envelopes")
-    figures.distributions_figure(stats, list(h.HISTOGRAMS), tmp_path / "d.png")
+    saved.append(campaign_figures.distributions_figure(stats, list(h.DEFAULT_PANELS), "runs"))
     assert len(saved) >= 7  # 4 of the run, the overlay, the two of the campaign
     problems = []
     for fig in saved:
         for ax in fig.axes:
+            if not ax.get_visible() or (ax.texts and not len(ax.get_yticks())):
+                continue  # unused, or a panel said in words (no values to read off an axis)
             shared = ax.get_shared_x_axes().get_siblings(ax)
             xlabels = [a.get_xlabel() for a in shared]
             if not any(UNIT.search(x) for x in xlabels):
@@ -276,3 +278,28 @@ def test_run_page_shows_the_summary_in_display_units_with_its_provenance(paper):
     assert "_C2" not in text.split("<table", 2)[2].split("</table>")[0]  # no SI key as a row name
     commit = info["provenance"]["commit"]
     assert commit is None or commit[:12] in text
+
+
+def test_campaign_histograms_say_why_a_panel_has_no_bars():
+    """The page's histograms follow distributions.png: display units, a constant statistic and
+    an empty one said in words instead of drawn."""
+    from coulomb_formation.reporting.campaign_figures import Panel
+
+    rng = np.random.default_rng(1)
+    per_run = {
+        "peak_potential_V": rng.uniform(2e4, 3e4, 50),
+        "window_max_error_l12": np.full(50, 1.9e-13) + rng.normal(0, 1e-20, 50),
+        "settling_time_s": np.full(50, np.nan),
+    }
+    panels = [
+        Panel("peak_potential_V", "peak sphere potential", "potential"),
+        Panel("window_max_error_l12", "max |l12 error|", "length", scale_si=40.0),
+        Panel("settling_time_s", "settling time", "time", empty="no run settles"),
+    ]
+    fig = h.histogram_figure(per_run, panels)
+    bars = [t for t in fig.data if t.type == "histogram"]
+    assert len(bars) == 1 and float(np.max(bars[0].x)) <= 30.0  # kV, not V
+    notes = " ".join(a.text for a in fig.layout.annotations)
+    assert "no run settles" in notes and "round-off" in notes
+    assert fig.layout.xaxis.title.text.startswith("peak sphere potential (kV)")
+    assert "50 NaN" in fig.layout.xaxis3.title.text

@@ -54,7 +54,7 @@ def constant_value(values: np.ndarray, scale: float = 0.0) -> float | None:
     return centre if spread <= CONSTANT_RTOL * max(abs(centre), abs(scale)) else None
 
 
-def _constant_text(p: Panel, values: np.ndarray) -> str:
+def constant_text(p: Panel, values: np.ndarray) -> str:
     """What a panel of a constant statistic says: its range in every run, and why no bars."""
     lo, hi = (float(units.to_display(p.kind, v)) for v in (values.min(), values.max()))
     shown = f"{lo:.2g}" if f"{lo:.2g}" == f"{hi:.2g}" else f"{lo:.2g} to {hi:.2g}"
@@ -81,9 +81,7 @@ def distributions_figure(per_run: dict[str, np.ndarray], panels: list[Panel], ti
         const = constant_value(finite, p.scale_si) if finite.size else None
         if not finite.size or const is not None:
             text = (
-                f"{p.empty} (0 of {raw.size} runs)"
-                if not finite.size
-                else _constant_text(p, finite)
+                f"{p.empty} (0 of {raw.size} runs)" if not finite.size else constant_text(p, finite)
             )
             ax.text(0.5, 0.5, textwrap.fill(text, 36), ha="center", va="center",
                     transform=ax.transAxes)  # fmt: skip

@@ -227,7 +227,7 @@ def campaign_report(
     bands = envelopes(ds)
     files += _figures(folder, ds, sc, per_run, bands)
     page = campaign_page(ds, per_run, bands, percentiles=PERCENTILES, success_rate=rate,
-                         summary_rows=summary)  # fmt: skip
+                         summary_rows=summary, panels=distribution_panels(ds, sc))  # fmt: skip
     files.append(write_page(folder / "report.html", page))
     return CampaignReport(
         per_run=per_run,

@@ -620,25 +620,6 @@ def envelopes_figure(
     return _save(fig, path, dpi=120)
 
 
-def distributions_figure(
-    per_run: dict[str, Any], panels: list[tuple[str, float, str]], path: Path
-) -> Path:
-    """Histograms of per-run statistics: ``panels`` [(key, scale, axis label)], 2 x 3."""
-    fig = Figure(figsize=(12, 6.5), layout="tight")
-    axes = fig.subplots(2, 3)
-    for ax, (k, scale, label) in zip(axes.ravel(), panels, strict=True):
-        v = per_run[k][np.isfinite(per_run[k])] * scale
-        if v.size:
-            bins, span = histogram_bins(v)
-            ax.hist(v, bins=bins, range=span)
-        else:
-            ax.text(0.5, 0.5, "none", ha="center", transform=ax.transAxes)
-        ax.set_xlabel(label)
-        ax.set_ylabel("runs (count)")
-        ax.grid(alpha=0.3)
-    return _save(fig, path, dpi=120)
-
-
 def histogram_bins(values: np.ndarray, bins: int = 30) -> tuple[int, tuple[float, float] | None]:
     """(bins, range) for a histogram of ``values``: ``bins`` over the data's range, or one bin
     around the value when all are equal to round-off (e.g. every run's peak charge at the sphere

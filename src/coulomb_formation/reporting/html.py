@@ -38,6 +38,7 @@ from __future__ import annotations
 import html
 import math
 import re
+import textwrap
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -50,6 +51,9 @@ import xarray as xr
 from plotly.offline import get_plotlyjs
 from plotly.subplots import make_subplots
 
+from coulomb_formation.reporting import units
+from coulomb_formation.reporting.campaign_figures import Panel as Histogram
+from coulomb_formation.reporting.campaign_figures import constant_text, constant_value
 from coulomb_formation.reporting.metrics import fmt
 
 #: A time history with more samples than this is decimated for display (min/max per bucket).
@@ -956,7 +960,6 @@ def run_page(ds: xr.Dataset, title: str | None = None, summary: Mapping | None =
     ``summary`` is the run's summary.json dict (`results.summary`; computed when not given).
     """
     from coulomb_formation import provenance
-    from coulomb_formation.reporting import units
     from coulomb_formation.results import si_key
     from coulomb_formation.results import summary as run_summary
 
@@ -1086,12 +1089,16 @@ def keeping_comparison(
 
 
 CAMPAIGN_QUANTITIES = KEEPING_QUANTITIES
-HISTOGRAMS = (("settling_time_s", 1 / HOUR, "settling time (h)"),
-              ("length_settling_time_s", 1 / HOUR, "length settling time (h)"),
-              ("peak_charge_C", 1 / UC, "peak |q| (μC)"),
-              ("peak_potential_V", 1e-3, "peak potential (kV)"),
-              ("final_error_theta", 1.0, "final |θ error| (rad)"),
-              ("final_error_l12", 1.0, "final |l12 error| (m)"))  # fmt: skip
+#: The histograms of a campaign page made without the campaign report's panels
+#: (`campaign_report.distribution_panels`, which knows the scenario's targets and output step).
+DEFAULT_PANELS = (
+    Histogram("settling_time_s", "settling time", "time"),
+    Histogram("length_settling_time_s", "length settling time", "time"),
+    Histogram("peak_charge_C", "peak |q|", "charge"),
+    Histogram("peak_potential_V", "peak sphere potential", "potential"),
+    Histogram("window_max_error_theta", "max |θ − θ_d| over the final window", "angle", 1.0),
+    Histogram("window_max_error_l12", "max |l12 − l12_d| over the final window", "length"),
+)
 
 
 def envelope_figure(
@@ -1156,30 +1163,46 @@ def envelope_figure(
 
 def histogram_figure(
     per_run: Mapping[str, np.ndarray],
-    histograms: Sequence[tuple[str, float, str]] = HISTOGRAMS,
+    panels: Sequence[Histogram] = DEFAULT_PANELS,
     columns: int = 3,
 ) -> go.Figure:
-    """Histograms of per-run statistics (finite values; the count of runs on the y axes)."""
-    shown = [h for h in histograms if h[0] in per_run]
+    """Histograms of per-run statistics in display units (finite values; the count of runs on
+    the y axes), as distributions.png draws them (`campaign_figures`): a panel without finite
+    values says why, a statistic equal in every run to round-off is said in words, not drawn."""
+    shown = [p for p in panels if p.key in per_run]
     rows = max(-(-len(shown) // columns), 1)
-    fig = make_subplots(rows=rows, cols=columns, horizontal_spacing=0.08, vertical_spacing=0.16)
-    for i, (name, scale, label) in enumerate(shown):
+    fig = make_subplots(rows=rows, cols=columns, horizontal_spacing=0.08, vertical_spacing=0.2)
+    for i, p in enumerate(shown):
         r, c = divmod(i, columns)
-        v = np.asarray(per_run[name], dtype=float) * scale
-        v = v[np.isfinite(v)]
-        fig.add_trace(
-            go.Histogram(
-                x=display_array(v), nbinsx=30, name=label, showlegend=False,
-                marker_color=COLORS[0], hovertemplate="%{x}: %{y} runs<extra></extra>",
-            ),
-            row=r + 1,
-            col=c + 1,
-        )  # fmt: skip
-        missing = int(np.size(per_run[name]) - v.size)
-        suffix = f" ({missing} NaN)" if missing else ""
-        fig.update_xaxes(title_text=label + suffix, row=r + 1, col=c + 1)
+        values = np.asarray(per_run[p.key], dtype=float)
+        finite = values[np.isfinite(values)]
+        missing = int(values.size - finite.size)
+        label = units.label(p.name, p.kind) + (f" ({missing} NaN)" if missing else "")
+        text = None
+        if finite.size == 0:
+            text = p.empty
+        elif finite.size > 1 and constant_value(finite, p.scale_si) is not None:
+            text = constant_text(p, finite)
+        if text is None:
+            fig.add_trace(
+                go.Histogram(
+                    x=display_array(units.to_display(p.kind, finite)), nbinsx=30, name=p.name,
+                    showlegend=False, marker_color=COLORS[0],
+                    hovertemplate="%{x}: %{y} runs<extra></extra>",
+                ),
+                row=r + 1,
+                col=c + 1,
+            )  # fmt: skip
+        else:
+            fig.add_annotation(
+                text="<br>".join(textwrap.wrap(text, 40)), showarrow=False, x=0.5, y=0.5,
+                xref="x domain" if i == 0 else f"x{i + 1} domain",
+                yref="y domain" if i == 0 else f"y{i + 1} domain",
+            )  # fmt: skip
+        note = f"<br><sub>{p.note}</sub>" if p.note else ""
+        fig.update_xaxes(title_text=label + note, row=r + 1, col=c + 1)
         fig.update_yaxes(title_text="runs (count)", row=r + 1, col=c + 1)
-    fig.update_layout(template=_TEMPLATE, height=300 * rows + 60, hovermode="closest",
+    fig.update_layout(template=_TEMPLATE, height=320 * rows + 60, hovermode="closest",
                       bargap=0.05)  # fmt: skip
     return fig
 
@@ -1244,17 +1267,19 @@ def run_picker_figure(
 
 def pick_runs(per_run: Mapping[str, np.ndarray], count: int = 40) -> tuple[list[int], list[str]]:
     """Runs for the picker: every failed run (up to a quarter of ``count``), the runs with the
-    largest final theta and l12 errors, then evenly spaced ones, in run order; with labels."""
+    largest theta and l12 errors (over the final window), then evenly spaced ones, in run
+    order; with labels."""
     n = len(per_run["run"])
     status = np.asarray(per_run.get("status", np.full(n, "ok")), dtype=object)
     chosen: dict[int, str] = {}
     for i in np.nonzero(status != "ok")[0][: max(count // 4, 1)]:
         chosen[int(i)] = str(status[i])
-    for key in ("final_error_theta", "final_error_l12"):
-        if key in per_run:
+    for q in ("theta", "l12"):  # the final-window maxima (campaign_report), else final errors
+        key = next((k for k in (f"window_max_error_{q}", f"final_error_{q}") if k in per_run), "")
+        if key:
             err = np.where(np.isfinite(per_run[key]), per_run[key], -np.inf)
             for i in np.argsort(err)[::-1][: max(count // 8, 1)]:
-                chosen.setdefault(int(i), f"largest {key.removeprefix('final_error_')} error")
+                chosen.setdefault(int(i), f"largest {q} error")
     for i in even_indices(n, max(count - len(chosen), 0)):
         if len(chosen) >= count:
             break
@@ -1276,6 +1301,7 @@ def campaign_page(
     title: str | None = None,
     picker_runs: int = 40,
     table_rows: int = 200,
+    panels: Sequence[Histogram] = DEFAULT_PANELS,
 ) -> str:
     """The interactive page of a campaign: envelopes, histograms, a run picker, tables.
 
@@ -1315,7 +1341,7 @@ def campaign_page(
                     "NaN values (runs that never settle, no realizable charge) are left out "
                     "and counted on the axis."
                 ),
-                histogram_figure(per_run),
+                histogram_figure(per_run, panels),
             ],  # fmt: skip
         ),
     ]
@@ -1334,7 +1360,8 @@ def campaign_page(
                 [
                     paragraph(
                         f"{len(picked)} of the {n} runs are embedded (failed runs, those with the "
-                        "largest final errors, and evenly spaced ones); choose one from the menu. "
+                        "largest errors over the final window, and evenly spaced ones); choose "
+                        "one. "
                         "Every run is in the store and in runs.csv."
                     ),
                     run_picker_figure(store, picked, labels),
