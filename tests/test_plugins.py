@@ -200,7 +200,7 @@ def test_run_with_a_plugin_file(runner, tmp_path):
     assert result.exit_code == 0, result.output
     info = json.loads((out / "summary.json").read_text())
     assert info["controller"] == "length-pd" and info["status"] == "completed"
-    assert abs(info["final"]["l12"] - 40.0) < abs(41.0 - 40.0)  # the PD pulls l12 in
+    assert abs(info["final"]["l12_m"] - 40.0) < abs(41.0 - 40.0)  # the PD pulls l12 in
 
 
 def _description(name: str) -> str:
