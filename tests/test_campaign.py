@@ -385,6 +385,9 @@ def test_campaign_report_tables_and_figures(campaign_report_run, local_store):
                  "report.html"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name
     assert "Success rate" in (out / "summary.md").read_text()
+    made = f"Store made by coulomb-formation {ds.attrs['coulomb_formation_version']}"
+    assert made in (out / "summary.md").read_text()
+    assert "store made by" in (out / "report.html").read_text()
     assert f"Integrators: etdrk4 {RUNS} (0 re-solved" in (out / "summary.md").read_text()
     assert f"integrators: etdrk4 {RUNS}, 0 re-solved" in " ".join(result.output.split())
     assert len((out / "runs.csv").read_text().splitlines()) == RUNS + 1

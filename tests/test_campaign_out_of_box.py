@@ -216,7 +216,10 @@ def test_a_second_report_needs_force(runner, campaign_report_run, campaign_store
         app, ["campaign-report", str(campaign_store[0]), "--out", str(copy), "--force"]
     )
     assert forced.exit_code == 0, forced.output
-    assert (copy / "summary.md").read_text() == (out / "summary.md").read_text()
+    def tables(path):  # the provenance line has the time the report was made
+        return [ln for ln in path.read_text().splitlines() if not ln.startswith("Store made by")]
+
+    assert tables(copy / "summary.md") == tables(out / "summary.md")
 
 
 def _synthetic_runs(n=40, seed=0):

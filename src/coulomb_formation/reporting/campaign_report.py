@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from coulomb_formation import provenance
 from coulomb_formation.campaign import open_campaign
 from coulomb_formation.errors import UserError
 from coulomb_formation.physics.coulomb import sphere_potential
@@ -279,6 +280,9 @@ def _write_tables(files, per_run, summary, rate, ds, sc) -> None:
         "",
         "Figures: envelopes.png (percentiles over time), distributions.png; the interactive "
         "page: report.html.",
+        "",
+        f"Store made by {provenance.line(provenance.from_attributes(ds.attrs))}; report made "
+        f"by {provenance.line()}.",
         "",
     ]
     md.write_text("\n".join(lines))

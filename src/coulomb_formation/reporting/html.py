@@ -51,6 +51,7 @@ import xarray as xr
 from plotly.offline import get_plotlyjs
 from plotly.subplots import make_subplots
 
+from coulomb_formation import provenance
 from coulomb_formation.reporting import units
 from coulomb_formation.reporting.campaign_figures import Panel as Histogram
 from coulomb_formation.reporting.campaign_figures import constant_text, constant_value
@@ -959,7 +960,6 @@ def run_page(ds: xr.Dataset, title: str | None = None, summary: Mapping | None =
 
     ``summary`` is the run's summary.json dict (`results.summary`; computed when not given).
     """
-    from coulomb_formation import provenance
     from coulomb_formation.results import si_key
     from coulomb_formation.results import summary as run_summary
 
@@ -1319,6 +1319,8 @@ def campaign_page(
         ("seed", store.attrs.get("seed", "")),
         ("dispersed", ", ".join(store.attrs.get("dispersed_keys", []))),
         ("ok / failed / pending", f"{counts['ok']} / {counts['failed']} / {counts['pending']}"),
+        ("store made by", provenance.line(provenance.from_attributes(store.attrs))),
+        ("page made by", provenance.line()),
     ]
     if success_rate is not None:
         facts.append(("success rate (%)", 100.0 * success_rate))
