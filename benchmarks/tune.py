@@ -4,10 +4,11 @@
                               [--tuned DIR/tuned.toml] [--set KEY=VALUE ...]
 
 Tunes the `keeping` scenario's formation-keeping gains on the reduced and the truth model at once
-(`tuning.run_tune`: the fixed-grid cost and its gradient, optax L-BFGS; progress line per
-iteration), or takes the gains of an earlier ``--tuned`` file. Then runs 96 h with the scenario's
-adaptive solver (`simulate`, as `coulomb run DIR/tuned.toml` does) for the default and the tuned
-gains on both models and prints benchmarks/keeping.py's metrics: last-6-h maxima of |theta|,
+(`tuning.run_tune`: the cross-entropy search over vmapped gain sets, then the fixed-grid cost's
+gradient and optax L-BFGS; a progress line per generation and per iteration), or takes the gains
+of an earlier ``--tuned`` file. Then runs 96 h with the scenario's adaptive solver (`simulate`,
+as `coulomb run DIR/tuned.toml` does) for the default and the tuned gains on both models and
+prints benchmarks/keeping.py's metrics: last-6-h maxima of |theta|,
 |psi|, |l12 - 40|, |l23 - 30|, peak potential, realizable and within limits at every sample,
 the time from which all four targets hold to the end, wall time. ``--set`` applies to the
 scenario before tuning (e.g. dispersions for ``--runs``).
@@ -27,6 +28,7 @@ from coulomb_formation.scenario import load_scenario  # noqa: E402
 from coulomb_formation.simulation import simulate  # noqa: E402
 from coulomb_formation.tuning.optimise import progress_line  # noqa: E402
 from coulomb_formation.tuning.run import run_tune  # noqa: E402
+from coulomb_formation.tuning.search import search_line  # noqa: E402
 
 DISPERSIONS = [
     'dispersions."initial.l12"={dist="uniform",low=40.5,high=41.5}',
@@ -56,6 +58,7 @@ def main() -> None:
             runs=args.runs,
             seed=args.seed,
             progress=lambda it: print(progress_line(it), flush=True),
+            search_progress=lambda g: print(search_line(g), flush=True),
         )
         print(
             f"tune: {time.perf_counter() - t0:.0f} s wall ({result.stopped}), load average "
@@ -74,7 +77,13 @@ def main() -> None:
             sc = load_scenario(source, [*extra, f"formation.model={model}"])
             ds = simulate(sc)
             name = f"{label}, {'reduced' if model == 'collinear' else 'truth'}"
-            print(row(name, metrics(sc, ds), time.perf_counter() - t0), flush=True)
+            m = metrics(sc, ds)
+            print(row(name, m, time.perf_counter() - t0), flush=True)
+            print(
+                f"    max |theta| last 6 h {m['theta']:.4e} rad, targets hold from "
+                f"{m['settled_h']:.3f} h (output grid {sc.output_dt_s:g} s)",
+                flush=True,
+            )
     print(f"load average at end: {os.getloadavg()}")
 
 

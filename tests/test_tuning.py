@@ -23,9 +23,10 @@ from coulomb_formation.integrators.fixed import fixed_grid, fixed_grid_solve
 from coulomb_formation.models.collinear import control_matrix, drift
 from coulomb_formation.scenario import ScenarioError, load_scenario, validate_scenario
 from coulomb_formation.simulation.assemble import assemble, output_times
-from coulomb_formation.tuning.cost import KeepingCost, TuningError, TuningProblem
+from coulomb_formation.tuning.cost import BOUND_OFFSET, KeepingCost, TuningError, TuningProblem
 from coulomb_formation.tuning.grid import rk_solve, step_times
 from coulomb_formation.tuning.optimise import _Objective, tune, tuned_scenario, write_outputs
+from coulomb_formation.tuning.search import search
 
 
 def test_rk_solve_matches_the_campaign_fixed_grid():
@@ -125,6 +126,7 @@ def length_pd(t, x, ctx):
 
 #: The PD tests' cost: (1 / T) int e12^2 dt from t = 0 (the angles and the other terms off).
 PD_COST = KeepingCost(
+    kind="squared",
     theta_tol_rad=1e3,
     psi_tol_rad=1e3,
     length_tol_m=1.0,
@@ -185,6 +187,45 @@ def test_public_cost_and_grad_of_a_user_law_is_the_closed_form_derivative():
     assert grads["kd"] == pytest.approx((1 / kp - 1 / kd**2) / (2 * duration), rel=1e-3)
 
 
+@pytest.mark.slow
+def test_search_then_lbfgs_find_the_closed_form_optimum_from_far(tmp_path):
+    """The search stage (`search.search`, vmapped populations) moves kd from 3x its optimum
+    sqrt(kp) = 1e-3 to within 10 %, and L-BFGS from its best set to 1e-3 relative: the two
+    stages of `run_tune`."""
+    pb = TuningProblem(_pd_scenario(), params=["kd"], cost=PD_COST)
+    found = search([pb], generations=10, population=8, seed=1)
+    duration = 12 * 3600.0
+    optimum = 2 * 1e-3 / (2 * 1e-3 * 1e-6) / duration  # (kd^2 + kp) / (2 kd kp T) at kd = 1e-3
+    assert found.gains["kd"] == pytest.approx(1e-3, rel=0.1)
+    assert optimum <= found.cost <= 1.01 * optimum < found.start_cost
+    assert [g.generation for g in found.history] == list(range(10))
+    best = [g.best_so_far for g in found.history]
+    assert best == sorted(best, reverse=True)
+    result = tune([pb], iterations=20, z0=found.z)
+    assert result.final_gains["kd"] == pytest.approx(1e-3, rel=1e-3)
+
+
+def test_default_params_start_a_two_sided_setting_on_its_bound_inside():
+    """modulation_floor = 0 in [0, 1]: the default params take it, 1 % of its range inside;
+    a one-sided setting keeps its value."""
+    pb = TuningProblem(load_scenario("keeping", ["duration_h=1", "campaign.dt_s=17"]))
+    assert "modulation_floor" in pb.keys and "kappa_theta" in pb.keys
+    gains = pb.gains_dict(pb.initial_gains)
+    assert gains["modulation_floor"] == BOUND_OFFSET == 0.01
+    assert gains["kappa_theta"] == 0.3
+
+
+def test_cost_settings_are_checked():
+    for bad, message in [
+        ({"kind": "cubic"}, "cost.kind: one of hinge, squared"),
+        ({"margin": 1.5}, "cost.margin"),
+        ({"sharpness": 0.0}, "cost.sharpness"),
+    ]:
+        with pytest.raises(TuningError, match=message):
+            KeepingCost(**bad)
+    assert KeepingCost().late_weight() == 0.1 and KeepingCost(kind="squared").late_weight() == 10
+
+
 def test_tuned_scenario_rejects_a_gain_outside_the_settings_model():
     with pytest.raises(ScenarioError, match=r"controller.kd: Input should be greater than 0"):
         tuned_scenario(_pd_scenario(), {"kd": -1.0})
@@ -221,6 +262,7 @@ def test_cli_tune_writes_a_scenario_that_loads(tmp_path, runner):
     out = tmp_path / "tuned"
     args = ["tune", str(_pd_toml(tmp_path)), "--out", str(out), "--params", "kd"]
     args += ["--models", "collinear", "--iterations", "2"]
+    args += ["--generations", "2", "--population", "4"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "iter   0  cost" in result.output and "tuned scenario in" in result.output
@@ -229,6 +271,7 @@ def test_cli_tune_writes_a_scenario_that_loads(tmp_path, runner):
     kd = info["final_gains"]["kd"]
     assert info["final_cost"] <= info["initial_cost"] and info["initial_gains"]["kd"] == 3e-3
     assert info["models"] == ["collinear"] and len(info["history"]) >= 2
+    assert len(info["search"]["generations"]) == 2 and "search  1  best" in result.output
     tuned = load_scenario(str(out / "tuned.toml"))
     assert tuned.controller_settings().kd == pytest.approx(kd, rel=1e-12)
     assert tuned.controller_settings().kp == pytest.approx(1e-6, rel=1e-12)

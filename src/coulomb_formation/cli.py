@@ -271,6 +271,12 @@ def tune(
         typer.Option(help="comma-separated controller keys to tune (default: all its gains)"),
     ] = None,
     iterations: Annotated[int, typer.Option(help="L-BFGS iterations at most", min=0)] = 30,
+    generations: Annotated[
+        int, typer.Option(help="generations of the search stage before L-BFGS (0: none)", min=0)
+    ] = 24,
+    population: Annotated[
+        int, typer.Option(help="gain sets per generation of the search stage", min=4)
+    ] = 32,
     runs: Annotated[
         int, typer.Option(help="initial states: 1 (nominal) or N dispersed ones", min=1)
     ] = 1,
@@ -289,11 +295,12 @@ def tune(
 ) -> None:
     """Tune the controller's gains by gradient through the closed loop (docs/tuning.md).
 
-    Minimises the documented cost (targets held from 0.75 x the default settle time, a small
-    theta at the end, charge effort, grid stability) over the named continuous settings, on the
-    reduced and the truth model at once, by L-BFGS with the exact forward-mode gradient; one
-    progress line per iteration. Writes DIR/tuned.toml (a complete scenario for `coulomb run`),
-    DIR/tuning.json and DIR/tuning.png.
+    Minimises the documented cost (every target inside its tolerance from 0.75 x the default
+    settle time, a small theta at the end, charge effort, grid stability) over the named
+    continuous settings, on the reduced and the truth model at once: a cross-entropy search
+    over vmapped gain sets, then L-BFGS with the exact forward-mode gradient from its best;
+    one progress line per generation and per iteration. Writes DIR/tuned.toml (a complete
+    scenario for `coulomb run`), DIR/tuning.json and DIR/tuning.png.
     """
     from coulomb_formation.tuning.run import cli_tune
 
@@ -309,6 +316,8 @@ def tune(
         time_limit_s,
         force=force,
         echo=typer.echo,
+        generations=generations,
+        population=population,
     )
 
 

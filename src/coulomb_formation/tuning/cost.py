@@ -40,7 +40,7 @@ the batch (``runs`` dispersed initial states, vmap).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import equinox as eqx
 import jax
@@ -91,15 +91,39 @@ class KeepingCost:
     ramp_h: float | None = None
     late_h: float | None = None
     late_theta_rad: float = 9.6e-3
+    kind: str = "hinge"
+    margin: float = 0.9
+    sharpness: float = 50.0
     power: int = 8
     worst: float = 1.0
-    late: float = 10.0
+    late: float | None = None
     effort: float = 1e-2
     stiffness: float = 1e4
 
     def __post_init__(self):
+        if self.kind not in COST_KINDS:
+            raise TuningError(f"cost.kind: one of {', '.join(COST_KINDS)}, not {self.kind!r}")
         if self.power < 2 or self.power % 2:
             raise TuningError(f"cost.power: an even integer >= 2, not {self.power}")
+        if not 0 < self.margin <= 1:
+            raise TuningError(f"cost.margin: in (0, 1], not {self.margin}")
+        if not self.sharpness > 0:
+            raise TuningError(f"cost.sharpness: positive, not {self.sharpness}")
+
+    def ramp_fraction(self) -> float:
+        """The default ramp as a fraction of the run: 1/48 (2 h of 96) for the hinge, 1/16 (6 h)
+        for the squared errors."""
+        return 1 / 48 if self.kind == "hinge" else 1 / 16
+
+    def late_weight(self) -> float:
+        """``late``, by default 0.1 for the hinge and 10 for the squared errors."""
+        if self.late is not None:
+            return self.late
+        return 0.1 if self.kind == "hinge" else 10.0
+
+
+#: The cost's kinds (KeepingCost.kind; module docstring).
+COST_KINDS = ("hinge", "squared")
 
 
 def _forward_value_and_grad(f):
@@ -111,6 +135,15 @@ def _forward_value_and_grad(f):
         return value, tangents
 
     return value_and_grad
+
+
+#: |r| is sqrt(r^2 + HINGE_SMOOTHING^2) in the hinge (smooth at r = 0).
+HINGE_SMOOTHING = 1e-3
+
+
+def _hinge(x, sharpness):
+    """softplus(beta x) / beta: x above 0, 0 below, ln 2 / beta at 0, smooth."""
+    return jax.nn.softplus(sharpness * x) / sharpness
 
 
 def _smoothstep(u):
@@ -144,6 +177,11 @@ def upper_bound(model: type[pydantic.BaseModel], key: str) -> float:
     return float("inf")
 
 
+#: A setting of a two-sided range (``modulation_floor`` in [0, 1]) that sits on a bound starts
+#: this fraction of its range inside when the default params take it (`TuningProblem`).
+BOUND_OFFSET = 0.01
+
+
 class TuningProblem:
     """The cost of ``scenario`` as a function of the controller gains ``params``, compiled once.
 
@@ -152,7 +190,10 @@ class TuningProblem:
     campaign's values for run indices 0 ... runs - 1). ``law`` overrides the registered law as
     in `simulation.assemble`. The grid is the campaign's fixed grid at the scenario's gains
     (`campaign.Plan`: ``[campaign]`` method, start_s, start_dt_s, dt_s) and does not change with
-    the gains.
+    the gains. The default ``params`` are the controller's continuous settings inside their
+    range, and those of a two-sided range that sit on a bound (``modulation_floor = 0``),
+    started `BOUND_OFFSET` of the range inside it (named in ``params``, such a setting is
+    refused: start it inside with ``--set``).
     """
 
     def __init__(
@@ -176,14 +217,16 @@ class TuningProblem:
         settings = scenario.controller_settings().model_dump()
         if params:
             self.keys = list(params)
-        else:  # those inside their range (a setting on a bound, e.g. a floor of 0, stays off)
-            self.keys = [
-                k
-                for k in known
-                if lower_bound(self.settings_model, k)
-                < float(settings[k])
-                < upper_bound(self.settings_model, k)
-            ]
+        else:  # those inside their range, and those of a two-sided range started inside it
+            self.keys = []
+            for k in known:
+                lo, hi = lower_bound(self.settings_model, k), upper_bound(self.settings_model, k)
+                if np.isfinite(hi) and float(settings[k]) in (lo, hi):
+                    # e.g. modulation_floor = 0 in [0, 1]: 1 % of the range inside
+                    inward = BOUND_OFFSET * (hi - lo)
+                    settings[k] = lo + inward if float(settings[k]) == lo else hi - inward
+                if lo < float(settings[k]) < hi:
+                    self.keys.append(k)
         for key in self.keys:
             if key not in known:
                 raise TuningError(
@@ -214,6 +257,7 @@ class TuningProblem:
         self.stable_h_rho = STABILITY_SAFETY * stability_limit(FIXED_METHODS[self.method]().tableau)
         self._weights()
         self._cost = jax.jit(self._batch_cost)
+        self._batch: Callable | None = None
         if mode == "reverse":
             self._value_and_grad = jax.jit(jax.value_and_grad(self._batch_cost))
         elif mode == "forward":
@@ -257,7 +301,7 @@ class TuningProblem:
         trap[:-1] += dt / 2
         trap[1:] += dt / 2
         settle_s = 0.5 * t_end if c.settle_h is None else c.settle_h * 3600.0
-        ramp_s = t_end / 16 if c.ramp_h is None else c.ramp_h * 3600.0
+        ramp_s = t_end * c.ramp_fraction() if c.ramp_h is None else c.ramp_h * 3600.0
         late_s = t_end / 16 if c.late_h is None else c.late_h * 3600.0
         w = np.asarray(_smoothstep((ts - (settle_s - ramp_s)) / ramp_s))
         if not (w * trap).sum() > 0:
@@ -300,12 +344,20 @@ class TuningProblem:
         c = self.cost_spec
         xs, q = self.trajectory(gains, x0)
         r = (xs[:, :4] - self._target) / self._tol
-        phi = r**2 + c.worst * r**c.power
-        track = jnp.sum(self._w_track[:, None] * phi)
         # the libration amplitude A^2 = theta^2 + (theta' / 2W)^2 (docs/formation-keeping.md):
-        # its p-th power is as large as the worst |theta| of the cycle, theta's own is not
+        # as large as the worst |theta| of the cycle, theta's own samples are not
         amp_sq = xs[:, 0] ** 2 + (xs[:, 4] / (2 * self._mean_motion)) ** 2
-        late = c.late * jnp.sum(self._w_late * (amp_sq / c.late_theta_rad**2) ** (c.power // 2))
+        if c.kind == "hinge":
+            excess = _hinge(jnp.sqrt(r**2 + HINGE_SMOOTHING**2) / c.margin - 1.0, c.sharpness)
+            track = jnp.sum(self._w_track[:, None] * excess**2)
+            over = _hinge(jnp.sqrt(amp_sq) / c.late_theta_rad - 1.0, c.sharpness)
+            late = c.late_weight() * jnp.sum(self._w_late * over**2)
+        else:
+            phi = r**2 + c.worst * r**c.power
+            track = jnp.sum(self._w_track[:, None] * phi)
+            late = c.late_weight() * jnp.sum(
+                self._w_late * (amp_sq / c.late_theta_rad**2) ** (c.power // 2)
+            )
         if c.effort:  # charges are NaN where a products law is not realizable
             effort = c.effort * jnp.sum(self._w_effort * jnp.mean((q / self.q_max) ** 2, axis=1))
         else:
@@ -333,6 +385,14 @@ class TuningProblem:
 
     def cost(self, gains) -> float:
         return float(self._cost(jnp.asarray(gains, dtype=float)))
+
+    def batch_costs(self, gains) -> np.ndarray:
+        """J at each row of ``gains`` (S, len(keys)), one vmapped program (compiled once per S);
+        +inf where J is not finite (a run that fails)."""
+        if self._batch is None:
+            self._batch = jax.jit(jax.vmap(self._batch_cost))
+        values = np.asarray(self._batch(jnp.asarray(gains, dtype=float)))
+        return np.where(np.isfinite(values), values, np.inf)
 
     def terms(self, gains) -> np.ndarray:
         """(track, late, effort, stiffness) of the cost at ``gains``."""

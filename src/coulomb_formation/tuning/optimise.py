@@ -170,6 +170,7 @@ def tune(
     memory_size: int = 10,
     max_linesearch_steps: int = 6,
     curv_rtol: float = math.inf,
+    z0: np.ndarray | None = None,
 ) -> TuneResult:
     """Minimise ln(sum J) over the problems' gains by optax L-BFGS with a zoom line search.
 
@@ -183,7 +184,8 @@ def tune(
     it a backtracking search from the L-BFGS step (sufficient decrease only), which never
     extrapolates beyond that step; measured on `keeping`, a search that also asks for the
     curvature condition (0.9) doubled the step into the region where the formation escapes
-    (J ~ 1e39) and spent 7 to 13 evaluations per iteration.
+    (J ~ 1e39) and spent 7 to 13 evaluations per iteration. ``z0``: the optimiser's
+    variables to start from (`search.search`'s best; default 0, the problems' initial gains).
     """
     objective = _Objective(problems)
     f = _traceable(objective)
@@ -197,7 +199,7 @@ def tune(
     )
     update = jax.jit(functools.partial(opt.update, value_fn=f))
     start = time.perf_counter()
-    z = jnp.zeros(len(objective.keys))
+    z = jnp.zeros(len(objective.keys)) if z0 is None else jnp.asarray(z0, dtype=float)
     state = opt.init(z)
     value, grad = objective(np.asarray(z))  # always evaluated: the result's initial cost
     if time_limit_s is not None:

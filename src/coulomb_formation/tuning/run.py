@@ -8,6 +8,7 @@ initial states.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -23,6 +24,7 @@ from coulomb_formation.tuning.optimise import (
     tune,
     write_outputs,
 )
+from coulomb_formation.tuning.search import Generation, search, search_line
 
 MODELS = ("collinear", "cartesian")
 
@@ -34,6 +36,13 @@ WRITE_S = 20.0
 
 #: Output sampling of the cost (s): the quadrature of the cost, not the integration step.
 COST_OUTPUT_DT_S = 600.0
+
+#: Default generations and population of the search stage (`search.search`).
+GENERATIONS = 24
+POPULATION = 32
+
+#: Largest share of the time limit (after the setup) that the search stage may take.
+SEARCH_SHARE = 0.5
 
 
 def problems_for(
@@ -70,16 +79,47 @@ def run_tune(
     cost: KeepingCost | None = None,
     time_limit_s: float | None = None,
     progress: Callable[[Iteration], None] | None = None,
+    generations: int = GENERATIONS,
+    population: int = POPULATION,
+    search_progress: Callable[[Generation], None] | None = None,
 ) -> TuneResult:
     """Tune, then write DIR/tuned.toml, tuning.json, tuning.png (`optimise.write_outputs`).
 
-    ``time_limit_s`` bounds the whole call (setup and compilation included): the optimiser
-    gets what the setup leaves, less `WRITE_S` for the output files."""
+    Two stages (docs/tuning.md, "Two stages"): ``generations`` of the cross-entropy search
+    (`search.search`, ``population`` gain sets per generation, vmapped; 0 skips it), then
+    L-BFGS (`optimise.tune`, ``iterations`` steps) from the best set it found. The result's
+    initial gains and cost are the scenario's (those the search starts from).
+    ``time_limit_s`` bounds the whole call (setup and compilation included): the search gets
+    at most `SEARCH_SHARE` of what the setup leaves, L-BFGS the rest, less `WRITE_S` for the
+    output files."""
     start = time.perf_counter()
     problems = problems_for(scenario, params, runs, seed, models, cost)
     setup_s = time.perf_counter() - start
     left = None if time_limit_s is None else max(time_limit_s - setup_s - WRITE_S, 0.0)
-    result = tune(problems, iterations, progress=progress, time_limit_s=left)
+    found = None
+    if generations > 0:
+        found = search(
+            problems,
+            generations,
+            population,
+            seed=seed,
+            progress=search_progress,
+            time_limit_s=None if left is None else SEARCH_SHARE * left,
+        )
+        if left is not None:
+            left = max(left - found.elapsed_s, 0.0)
+    result = tune(
+        problems,
+        iterations,
+        progress=progress,
+        time_limit_s=left,
+        z0=None if found is None else found.z,
+    )
+    if found is not None:  # report from the scenario's gains, where the search began
+        result.initial_gains = dict(
+            zip(problems[0].keys, problems[0].initial_gains.tolist(), strict=True)
+        )
+        result.initial_cost = found.start_cost
     info = {
         "scenario": scenario.name,
         "models": list(models),
@@ -88,6 +128,16 @@ def run_tune(
         "cost_spec": problems[0].cost_spec.__dict__,
         "grid_dt_s": problems[0].dt_s,
         "gradient_mode": problems[0].mode,
+        "search": None
+        if found is None
+        else {
+            "generations": [dataclasses.asdict(g) for g in found.history],
+            "population": population,
+            "best_cost": found.cost,
+            "best_gains": found.gains,
+            "stopped": found.stopped,
+            "elapsed_s": found.elapsed_s,
+        },
         "setup_s": setup_s,
         "total_s": time.perf_counter() - start,
         "load_average": os.getloadavg(),
@@ -117,6 +167,8 @@ def cli_tune(
     time_limit_s: float = TIME_LIMIT_S,
     force: bool = False,
     echo: Callable[[str], None] = print,
+    generations: int = GENERATIONS,
+    population: int = POPULATION,
 ) -> TuneResult:
     """What `coulomb tune SCENARIO --out DIR [--params K,..] [--iterations N] [--runs N]
     [--seed S] [--models collinear,cartesian] [--time-limit-s T] [--set KEY=VALUE] [--force]`
@@ -126,6 +178,10 @@ def cli_tune(
     check_output_folder(out, force=force, names=TUNE_NAMES)
     if iterations < 0:
         raise TuningError(f"iterations: at least 0, not {iterations}")
+    if generations < 0:
+        raise TuningError(f"generations: at least 0, not {generations}")
+    if population < 4:
+        raise TuningError(f"population: at least 4, not {population}")
     if not time_limit_s > 0:
         raise TuningError(f"time-limit-s: positive, not {time_limit_s}")
     names = split_list(models)
@@ -141,6 +197,9 @@ def cli_tune(
         names,
         time_limit_s=time_limit_s,
         progress=lambda it: echo(progress_line(it)),
+        generations=generations,
+        population=population,
+        search_progress=lambda g: echo(search_line(g)),
     )
     echo(f"stopped: {result.stopped}; cost {result.initial_cost:.6g} -> {result.final_cost:.6g}")
     for key in result.keys:
