@@ -223,7 +223,7 @@ def test_cost_settings_are_checked():
     ]:
         with pytest.raises(TuningError, match=message):
             KeepingCost(**bad)
-    assert KeepingCost().late_weight() == 0.1 and KeepingCost(kind="squared").late_weight() == 10
+    assert KeepingCost().late_weight() == 1.0 and KeepingCost(kind="squared").late_weight() == 10
 
 
 def test_tuned_scenario_rejects_a_gain_outside_the_settings_model():

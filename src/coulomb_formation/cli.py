@@ -273,10 +273,10 @@ def tune(
     iterations: Annotated[int, typer.Option(help="L-BFGS iterations at most", min=0)] = 30,
     generations: Annotated[
         int, typer.Option(help="generations of the search stage before L-BFGS (0: none)", min=0)
-    ] = 24,
+    ] = 32,
     population: Annotated[
         int, typer.Option(help="gain sets per generation of the search stage", min=4)
-    ] = 32,
+    ] = 64,
     runs: Annotated[
         int, typer.Option(help="initial states: 1 (nominal) or N dispersed ones", min=1)
     ] = 1,

@@ -20,9 +20,18 @@ z z' > 0) change craft 2's transverse acceleration only, by jumps the derivative
 docs/tuning.md measures the gradient against central differences on both models.
 
 The cost (docs/tuning.md, "The cost"), with r = (theta/tol_theta, psi/tol_psi,
-(l12 - l12_d)/tol_l, (l23 - l23_d)/tol_l) (errors from the scenario's target) and phi(r) = r^2 +
-worst r^p (p even: the square for the mean error, the high power for the worst, so that a
-sample outside its tolerance costs sharply more than one inside),
+(l12 - l12_d)/tol_l, (l23 - l23_d)/tol_l) (errors from the scenario's target). By default
+(``kind = "hinge"``) it asks for every error inside ``margin`` x its tolerance from t_s on and
+for the libration amplitude A under A_late over the last t_late, with s(x) = softplus(beta x) /
+beta a smooth hinge:
+
+    J = int w(t) sum_k s(|r_k| / margin - 1)^2 dt / int w dt             (inside from t_s)
+      + late int_{T - t_late}^{T} s(A / A_late - 1)^2 dt / t_late          (small theta at the end)
+      + the effort and stiffness terms below
+
+(continuous in the gains where the settle time itself jumps: a peak that crosses its tolerance
+adds to J from zero). ``kind = "squared"`` is the earlier cost, with phi(r) = r^2 + worst r^p
+(p even: the square for the mean error, the high power for the worst),
 
     J = int w(t) sum_k phi(r_k) dt / int w dt                              (hold the targets)
       + late int_{T - t_late}^{T} (A / A_late)^p dt / t_late               (end with a small theta)
@@ -116,10 +125,10 @@ class KeepingCost:
         return 1 / 48 if self.kind == "hinge" else 1 / 16
 
     def late_weight(self) -> float:
-        """``late``, by default 0.1 for the hinge and 10 for the squared errors."""
+        """``late``, by default 1 for the hinge and 10 for the squared errors."""
         if self.late is not None:
             return self.late
-        return 0.1 if self.kind == "hinge" else 10.0
+        return 1.0 if self.kind == "hinge" else 10.0
 
 
 #: The cost's kinds (KeepingCost.kind; module docstring).

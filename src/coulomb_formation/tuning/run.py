@@ -38,11 +38,11 @@ WRITE_S = 20.0
 COST_OUTPUT_DT_S = 600.0
 
 #: Default generations and population of the search stage (`search.search`).
-GENERATIONS = 24
-POPULATION = 32
+GENERATIONS = 32
+POPULATION = 64
 
 #: Largest share of the time limit (after the setup) that the search stage may take.
-SEARCH_SHARE = 0.5
+SEARCH_SHARE = 0.75
 
 
 def problems_for(

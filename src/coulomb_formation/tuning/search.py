@@ -30,7 +30,7 @@ from coulomb_formation.tuning.cost import TuningError, TuningProblem
 from coulomb_formation.tuning.optimise import STEP_SCALE, _Objective
 
 #: Weight of the elite's spread in the new spread (module docstring).
-SMOOTHING = 0.4
+SMOOTHING = 0.3
 
 
 @dataclasses.dataclass
@@ -68,8 +68,8 @@ def search_line(g: Generation) -> str:
 
 def search(
     problems: Sequence[TuningProblem],
-    generations: int = 24,
-    population: int = 32,
+    generations: int = 32,
+    population: int = 64,
     sigma_log_gain: float = 0.3,
     min_sigma_log_gain: float = 0.01,
     seed: int = 0,
