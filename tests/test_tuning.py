@@ -195,7 +195,7 @@ def test_search_then_lbfgs_find_the_closed_form_optimum_from_far(tmp_path):
     pb = TuningProblem(_pd_scenario(), params=["kd"], cost=PD_COST)
     found = search([pb], generations=10, population=8, seed=1)
     duration = 12 * 3600.0
-    optimum = 2 * 1e-3 / (2 * 1e-3 * 1e-6) / duration  # (kd^2 + kp) / (2 kd kp T) at kd = 1e-3
+    optimum = (1e-6 + 1e-6) / (2 * 1e-3 * 1e-6) / duration  # (kd^2 + kp) / (2 kd kp T), kd = 1e-3
     assert found.gains["kd"] == pytest.approx(1e-3, rel=0.1)
     assert optimum <= found.cost <= 1.01 * optimum < found.start_cost
     assert [g.generation for g in found.history] == list(range(10))

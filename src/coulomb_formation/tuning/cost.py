@@ -146,7 +146,8 @@ def _forward_value_and_grad(f):
     return value_and_grad
 
 
-#: |r| is sqrt(r^2 + HINGE_SMOOTHING^2) in the hinge (smooth at r = 0).
+#: |r| is sqrt(r^2 + HINGE_SMOOTHING^2) in the hinge (smooth at r = 0), and A is
+#: sqrt(A^2 + (HINGE_SMOOTHING A_late)^2).
 HINGE_SMOOTHING = 1e-3
 
 
@@ -359,7 +360,9 @@ class TuningProblem:
         if c.kind == "hinge":
             excess = _hinge(jnp.sqrt(r**2 + HINGE_SMOOTHING**2) / c.margin - 1.0, c.sharpness)
             track = jnp.sum(self._w_track[:, None] * excess**2)
-            over = _hinge(jnp.sqrt(amp_sq) / c.late_theta_rad - 1.0, c.sharpness)
+            # sqrt(A^2 + (1e-3 A_late)^2): smooth where A = 0 (theta held at 0: d sqrt = inf)
+            amp = jnp.sqrt(amp_sq + (HINGE_SMOOTHING * c.late_theta_rad) ** 2)
+            over = _hinge(amp / c.late_theta_rad - 1.0, c.sharpness)
             late = c.late_weight() * jnp.sum(self._w_late * over**2)
         else:
             phi = r**2 + c.worst * r**c.power
