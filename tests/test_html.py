@@ -266,6 +266,7 @@ def test_every_png_axis_has_a_unit(paper, monkeypatch, tmp_path):
     assert not problems, problems
 
 
+@pytest.mark.slow
 def test_run_page_shows_the_summary_in_display_units_with_its_provenance(paper):
     from coulomb_formation.results import summary
 
