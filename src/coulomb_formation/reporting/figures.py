@@ -510,30 +510,17 @@ def hill_figure(ds: xr.Dataset, path: Path, sc=None, title: str | None = None) -
     inplane.plot([], [], "x", color="0.3", label="end")
     inplane.legend(fontsize=8, loc="best")
     if target is not None:
-        for i in range(pos.shape[1]):
-            dist.plot(
-                hours,
-                np.linalg.norm(pos[:, i] - target[:, i], axis=-1),
-                lw=1.2,
-                color=f"C{i}",
-                label=f"craft {i + 1}",
-            )
-        dist.set_title("distance from the target position")
-        dist.set_ylabel(units.label("distance", "length"))
-        dist.legend(fontsize=8)
+        reference, what = target, "the target position"
     else:
-        com = pos.mean(axis=1, keepdims=True)
-        for i in range(pos.shape[1]):
-            dist.plot(
-                hours,
-                np.linalg.norm(pos[:, i] - com[:, 0], axis=-1),
-                lw=1.2,
-                color=f"C{i}",
-                label=f"craft {i + 1}",
-            )
-        dist.set_title("distance from the craft's mean position")
-        dist.set_ylabel(units.label("distance", "length"))
-        dist.legend(fontsize=8)
+        reference, what = np.repeat(pos.mean(axis=1, keepdims=True), pos.shape[1], 1), (
+            "the craft's mean position"
+        )
+    for i in range(pos.shape[1]):
+        dist.plot(hours, np.linalg.norm(pos[:, i] - reference[:, i], axis=-1), lw=1.2,
+                  color=f"C{i}", label=f"craft {i + 1}")  # fmt: skip
+    dist.set_title(f"distance from {what}")
+    dist.set_ylabel(units.label("distance", "length"))
+    dist.legend(fontsize=8)
     dist.set_xlabel(units.label("time", "time"))
     dist.grid(alpha=0.3)
     heading(fig, "Hill-frame trajectories (truth model)", title)
