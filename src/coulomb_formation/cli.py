@@ -229,33 +229,15 @@ def run(
         raise typer.Exit(EXIT_RUN_FAULT)
 
 
-#: The kind of quantity (`reporting.units`) of each SI unit of a summary.json key.
-_KIND_OF_UNIT = {
-    "rad": "angle",
-    "m": "length",
-    "C2": "product",
-    "C": "charge",
-    "N": "force",
-    "V": "potential",
-    "s": "time",
-}
-
-
-def _kind(key: str) -> str | None:
-    """The kind of quantity of a summary.json key (``Q12_C2`` -> product), None if unknown."""
-    name, _, unit = key.rpartition("_")
-    return _KIND_OF_UNIT.get(unit) if name else None
-
-
 def _label(key: str, name: str | None = None) -> str:
     """A summary.json key as a label in display units: ``Q12_C2`` -> ``Q12 (μC²)``."""
-    kind = _kind(key)
+    kind = units.kind_of_key(key)
     return key if kind is None else units.label(name or key.rpartition("_")[0], kind)
 
 
 def _value(key: str, value) -> str:
     """A summary.json value (SI) in the display unit of its key."""
-    kind = _kind(key)
+    kind = units.kind_of_key(key)
     return _fmt(value if value is None or kind is None else units.to_display(kind, value))
 
 

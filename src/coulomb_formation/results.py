@@ -27,6 +27,7 @@ import xarray as xr
 
 from coulomb_formation import provenance
 from coulomb_formation.errors import OutputExistsError, UserError
+from coulomb_formation.reporting.units import key_suffix
 
 if TYPE_CHECKING:
     from coulomb_formation.scenario import Scenario
@@ -43,15 +44,11 @@ def _num(x) -> float | None:
     return x if np.isfinite(x) else None
 
 
-#: Unit symbols of result.nc (``units`` attributes) as they appear in a JSON key name.
-_KEY_UNITS = {"C^2": "C2", "N m": "Nm", "m/s": "mps", "rad/s": "radps"}
-
-
 def si_key(ds: xr.Dataset, name: str) -> str:
     """The summary.json key of variable ``name``: the name and its SI unit (``l12_m``,
     ``Q12_C2``, ``theta_rad``, ``q1_C``)."""
     unit = str(ds[name].attrs.get("units", "1"))
-    return name if unit == "1" else f"{name}_{_KEY_UNITS.get(unit, unit)}"
+    return name if unit == "1" else f"{name}_{key_suffix(unit)}"
 
 
 def summary(ds: xr.Dataset, scenario: Scenario | None = None) -> dict[str, Any]:

@@ -46,9 +46,28 @@ SI_KIND: dict[str, str] = {
 }  # fmt: skip
 
 
+#: How an SI unit is written at the end of a JSON key (``Q12_C2``, ``torque_Nm``); others as is.
+KEY_SUFFIX: dict[str, str] = {"C^2": "C2", "N m": "Nm", "m/s": "mps", "rad/s": "radps"}
+
+
 def kind_of(si_unit: str) -> str | None:
     """The kind of quantity measured in ``si_unit`` (None for a unit without a display unit)."""
     return SI_KIND.get(si_unit)
+
+
+def key_suffix(si_unit: str) -> str:
+    """``si_unit`` as the suffix of a JSON key (`KEY_SUFFIX`)."""
+    return KEY_SUFFIX.get(si_unit, si_unit)
+
+
+def kind_of_key(key: str) -> str | None:
+    """The kind of quantity of a JSON key ending in its SI unit (``Q12_C2`` -> product), None
+    for a key without one."""
+    name, _, suffix = key.rpartition("_")
+    if not name:
+        return None
+    si = {v: k for k, v in KEY_SUFFIX.items()}.get(suffix, suffix)
+    return SI_KIND.get(si)
 
 
 def unit(kind: str) -> DisplayUnit:

@@ -167,24 +167,24 @@ def tunable_keys(scenario: Scenario) -> list[str]:
     return [k for k, f in model.model_fields.items() if f.annotation is float]
 
 
-def lower_bound(model: type[pydantic.BaseModel], key: str) -> float:
-    """The pydantic lower bound (gt or ge) of a settings field, 0 if it has none."""
+def _bound(model: type[pydantic.BaseModel], key: str, attrs: tuple[str, str], none: float):
+    """The first of the pydantic constraints ``attrs`` set on a settings field, else ``none``."""
     for meta in model.model_fields[key].metadata:
-        for attr in ("gt", "ge"):
+        for attr in attrs:
             value = getattr(meta, attr, None)
             if value is not None:
                 return float(value)
-    return 0.0
+    return none
+
+
+def lower_bound(model: type[pydantic.BaseModel], key: str) -> float:
+    """The pydantic lower bound (gt or ge) of a settings field, 0 if it has none."""
+    return _bound(model, key, ("gt", "ge"), 0.0)
 
 
 def upper_bound(model: type[pydantic.BaseModel], key: str) -> float:
     """The pydantic upper bound (lt or le) of a settings field, inf if it has none."""
-    for meta in model.model_fields[key].metadata:
-        for attr in ("lt", "le"):
-            value = getattr(meta, attr, None)
-            if value is not None:
-                return float(value)
-    return float("inf")
+    return _bound(model, key, ("lt", "le"), float("inf"))
 
 
 #: A setting of a two-sided range (``modulation_floor`` in [0, 1]) that sits on a bound starts
