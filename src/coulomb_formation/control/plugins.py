@@ -4,7 +4,7 @@ A plugin is Python code whose import registers controllers with `register_contro
 scenario can name them in ``controller.name`` (README, "Your own controller"):
 
 - a file: ``coulomb run|montecarlo|tune SCENARIO --plugin FILE.py`` (repeatable) imports it
-  first (`load_plugin_file`; examples/plugin_controller.py);
+  first (`load_plugin_file`; examples/custom_controller.py);
 - an installed package: an entry point in the group ``coulomb_formation.controllers`` whose
   value is the module that registers them (or an object in it)::
 
