@@ -94,13 +94,19 @@ def test_rewrite_without_figures_removes_the_old_ones(tmp_path):
 
 
 def test_ctrl_c_is_held_until_the_commit_is_done():
-    done = []
-    with pytest.raises(KeyboardInterrupt):
-        with interrupts_held():
-            signal.raise_signal(signal.SIGINT)
-            done.append("renames finished")
-    assert done == ["renames finished"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # Python's own handler, also where the suite was started in the background of a shell
+    # (which starts it with SIGINT ignored)
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        done = []
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts_held():
+                signal.raise_signal(signal.SIGINT)
+                done.append("renames finished")
+        assert done == ["renames finished"]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, outer)
 
 
 def test_result_names_are_the_run_outputs():
