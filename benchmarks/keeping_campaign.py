@@ -16,9 +16,10 @@ paper's law, side by side in one invocation (issue 10's targets).
    writing the zarr store with run_campaign, one compute thread), timed from start to exit, peak
    memory its ru_maxrss: `keeping` (96 h runs, outputs every 600 s, the README's dispersions)
    on the reduced model (1 000 runs) and on the truth model (200 runs), with this checkout
-   (campaign.integrator = "auto": guarded fixed Bosh3, re-solving flagged runs) and with
-   ``--today-src`` (default /work/main/src: the fixed Bosh3 without a check); the paper campaign
-   (ETDRK4, 2 000 runs of 24 h) with both.
+   (campaign.integrator = "auto": guarded fixed Bosh3, re-solving flagged runs, on the reduced
+   model; the safe adaptive Dopri8 on the truth model) and with ``--today-src`` (a checkout of
+   main before the guard, f8c4e8b^: the fixed Bosh3 without a check); the paper campaign
+   (ETDRK4, 2 000 runs of 24 h) with both. ``--threads`` compute threads (default 1).
 4. Ratio = simulated run-days per second / the reference's runs per second (24 h each).
 5. Accuracy: every sample of the first runs of each store against `simulate` of the same initial
    state on Dopri8 at rtol 1e-11 (keeping) / 1e-12 (paper); memory: the reduced keeping campaign
@@ -56,7 +57,7 @@ sys.path.insert(0, {src!r})
 from coulomb_formation.campaign import open_campaign, run_campaign
 from coulomb_formation.scenario import load_scenario
 sc = load_scenario({name!r}, {overrides!r})
-run_campaign(sc, {runs}, {store!r}, seed={seed}, batch_size={batch}, threads=1)
+run_campaign(sc, {runs}, {store!r}, seed={seed}, batch_size={batch}, threads={threads})
 wall = time.perf_counter() - start
 out = dict(wall=wall, rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 ds = open_campaign({store!r})
@@ -69,10 +70,10 @@ print("RESULT" + json.dumps(out))
 """
 
 
-def run_child(src, name, overrides, runs, batch, store, seed=0):
+def run_child(src, name, overrides, runs, batch, store, seed=0, threads=1):
     """Whole-process wall time (s), peak memory (MiB) and the store's integrator counts."""
     code = CHILD.format(src=str(src), name=name, overrides=overrides, runs=runs,
-                        store=str(store), seed=seed, batch=batch)  # fmt: skip
+                        store=str(store), seed=seed, batch=batch, threads=threads)  # fmt: skip
     env = dict(os.environ, COULOMB_FORMATION_CACHE="off", PYTHONPATH=str(src))
     start = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
@@ -185,9 +186,13 @@ def main() -> None:
     ap.add_argument("--paper-runs", type=int, default=2000)
     ap.add_argument("--hours", type=float, default=96.0)
     ap.add_argument("--accuracy-runs", type=int, default=4)
-    ap.add_argument("--today-src", default="/work/main/src", help="the checkout of 'today'")
+    ap.add_argument("--today-src", default="/work/wt-today/src",
+                    help="the checkout of 'today' (main before the guard: f8c4e8b^)")
     ap.add_argument("--skip-today", action="store_true")
     ap.add_argument("--reference-rtol", type=float, help="skip step 1, use this rtol")
+    ap.add_argument("--only", choices=("reduced", "truth", "paper"), action="append",
+                    help="only these campaigns (repeatable; default all)")
+    ap.add_argument("--threads", type=int, default=1, help="compute threads of the campaigns")
     args = ap.parse_args()
     if args.quick:
         args.keeping_runs, args.truth_runs, args.reference_runs = 100, 40, 500
@@ -222,20 +227,24 @@ def main() -> None:
             flush=True,
         )
         cases = []
+        only = set(args.only or ("reduced", "truth", "paper"))
         for model, n, batch in (("collinear", args.keeping_runs, 500),
                                 ("cartesian", args.truth_runs, 100)):  # fmt: skip
+            if {"collinear": "reduced", "cartesian": "truth"}[model] not in only:
+                continue
             over = [*keep, f"formation.model={model}"]
             if not args.skip_today:
                 cases.append((f"keeping {model}, fixed Bosh3 (today)", args.today_src,
                                "keeping", over, n, batch))  # fmt: skip
-            cases.append((f"keeping {model}, guarded (auto)", here, "keeping", over, n, batch))
-        if not args.skip_today:
-            cases.append(("paper, ETDRK4 (today)", args.today_src, "paper", paper,
-                          args.paper_runs, 500))  # fmt: skip
-        cases.append(("paper, ETDRK4 guarded", here, "paper", paper, args.paper_runs, 500))
+            cases.append((f"keeping {model}, auto", here, "keeping", over, n, batch))
+        if "paper" in only:
+            if not args.skip_today:
+                cases.append(("paper, ETDRK4 (today)", args.today_src, "paper", paper,
+                              args.paper_runs, 500))  # fmt: skip
+            cases.append(("paper, ETDRK4 guarded", here, "paper", paper, args.paper_runs, 500))
         for label, src, name, over, n, batch in cases:
             store = tmp / f"{len(rows)}.zarr"
-            r = run_child(src, name, over, n, batch, store)
+            r = run_child(src, name, over, n, batch, store, threads=args.threads)
             rate = n * (days if name == "keeping" else 1.0) / r["wall"]
             extra = f", {r['integrators']}, {r['resolved']} re-solved" if "resolved" in r else ""
             print(f"{label}: {n} runs, {r['wall']:.1f} s whole process, {rate:.1f} "
@@ -248,8 +257,10 @@ def main() -> None:
             ang, length = accuracy(name, base, store, args.accuracy_runs,
                                    1e-11 if name == "keeping" else 1e-12)  # fmt: skip
             print(f"  {label}: {ang:.1e} rad, {length:.1e} m", flush=True)
-        label, name, over, n, batch, _s, r = next(x for x in rows if "guarded" in x[0])
-        small = run_child(here, name, over, max(n // 4, 1), batch, tmp / "small.zarr")
+        label, name, over, n, batch, _s, r = next(x for x in rows if x[0].endswith("auto")
+                                                   or "guarded" in x[0])  # fmt: skip
+        small = run_child(here, name, over, max(n // 4, 1), batch, tmp / "small.zarr",
+                          threads=args.threads)  # fmt: skip
         print(f"peak memory, {label}: {r['rss_mib']:.0f} MiB at {n} runs, "
               f"{small['rss_mib']:.0f} MiB at {max(n // 4, 1)} runs", flush=True)  # fmt: skip
 

@@ -213,8 +213,8 @@ def test_campaigns_refuse_craft_tables(tmp_path):
 @pytest.mark.slow
 def test_truth_model_campaign_equals_single_truth_runs(tmp_path):
     """The `keeping` scenario on the truth model, dispersed: the store holds the truth-model
-    variables with a run axis, and run 1 equals `simulate` of the same scenario (adaptive Tsit5
-    1e-8) to the fixed grid's accuracy."""
+    variables with a run axis, its runs come from the safe integrator (adaptive Dopri8, chosen by
+    auto), and run 1 equals `simulate` of the same scenario (adaptive Tsit5 1e-8) to 1e-6 m."""
     from coulomb_formation.simulation import simulate
 
     short = ["formation.model=cartesian", "duration_h=0.5", "output_dt_s=300"]
@@ -225,6 +225,9 @@ def test_truth_model_campaign_equals_single_truth_runs(tmp_path):
     assert ds["position"].dims == ("run", "time", "craft", "axis")
     assert ds["middle_offset"].dims == ("run", "time")
     assert list(ds.status.values) == ["ok"] * 3
+    # auto: the safe integrator from the start (no fast pass, nothing re-solved)
+    assert list(ds.integrator.values) == ["adaptive-dopri8"] * 3
+    assert not ds.resolved.values.any()
     l12, theta = float(ds["initial.l12"][1]), float(ds["initial.theta"][1])
     single = simulate(
         load_scenario("keeping", short + [f"initial.l12={l12!r}", f"initial.theta={theta!r}"])
@@ -278,9 +281,20 @@ def test_auto_chooses_per_scenario():
     assert keeping.campaign.integrator == "auto"
     assert choose_integrator(load_scenario("paper")) == "exponential"
     assert choose_integrator(keeping) == "fixed"  # formation-keeping: charges, limits
-    assert choose_integrator(load_scenario("keeping", ["formation.model=cartesian"])) == "fixed"
-    assert choose_integrator(load_scenario("paper", ["formation.model=cartesian"])) == "fixed"
+    assert choose_integrator(load_scenario("keeping", ["formation.model=cartesian"])) == "safe"
+    assert choose_integrator(load_scenario("paper", ["formation.model=cartesian"])) == "safe"
     assert choose_integrator(load_scenario("keeping", ["controller.sample_s=60"])) == "adaptive"
+
+
+def test_safe_solver_scales_with_the_guarantee():
+    from coulomb_formation.campaign.plan import SAFE_METHOD, safe_solver
+
+    keeping, paper = safe_solver(load_scenario("keeping")), safe_solver(load_scenario("paper"))
+    assert keeping.method == paper.method == SAFE_METHOD
+    assert keeping.rtol == pytest.approx(1e-9) and keeping.atol <= 1e-2 * keeping.rtol
+    assert paper.rtol == pytest.approx(1e-10)  # the paper's guarantee is 1e-6 rad, 1e-6 m
+    tight = load_scenario("keeping", ["solver.rtol=1e-12", "solver.atol=1e-14"])
+    assert safe_solver(tight).rtol == 1e-12 and safe_solver(tight).atol == 1e-14
 
 
 def test_dispersed_model_parameters_reach_every_leaf():

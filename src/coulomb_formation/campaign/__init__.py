@@ -22,7 +22,7 @@ size, the number of workers, an interruption, or which other keys are dispersed.
 Runs are solved in batches of fixed size ``B`` (the last one padded): the dispersed values replace
 leaves of the closed loop's pytree (`simulation.assemble`) and of x0, and one
 ``jax.jit(jax.vmap(...))`` compiled once per campaign solves the batch. Keys whose value
-changes the program (solver, controller.name, ...) cannot be dispersed. Three integrators
+changes the program (solver, controller.name, ...) cannot be dispersed. Four integrators
 (scenario ``[campaign]``):
 
 * ``fixed`` (default): an explicit Runge-Kutta method of diffrax stepped on one time grid shared
@@ -38,12 +38,16 @@ changes the program (solver, controller.name, ...) cannot be dispersed. Three in
 * ``adaptive``: the scenario's ``[solver]`` (diffrax PID step control, `simulation.solve`) under
   vmap; lanes step in lockstep until the slowest finishes (its runs are as accurate as that
   solver's tolerances: not checked against the guarantee below).
+* ``safe`` (the truth model's choice): adaptive Dopri8 under vmap at rtol 1e-10 per 1e-6 of the
+  guarantee below (`plan.safe_solver`), the integrator that also re-solves flagged runs. The truth
+  model magnifies local errors by up to a few hundred times over 96 h, so that no fixed grid at
+  its stability limit meets the guarantee there (docs/monte-carlo.md#truth-model-integrator).
 
 ``auto`` (the default) picks one per scenario (`plan.choose_integrator`). Every ``fixed`` and
 ``exponential`` run carries a global error estimate (`integrators.error_control`,
 docs/physics.md#error-estimates); a run above the guarantee (``campaign.error_angle_rad``,
-``error_length_m``) at a stored sample, or non-finite, is re-solved by adaptive Dopri8 in the same
-batch, and the store records which integrator produced each run (``integrator``, ``resolved``,
+``error_length_m``) at a stored sample, or non-finite, is re-solved by the safe integrator in the
+same batch, and the store records which integrator produced each run (``integrator``, ``resolved``,
 ``error_estimate``).
 
 The truth model (``formation.model = "cartesian"``) is batched the same way, its three craft

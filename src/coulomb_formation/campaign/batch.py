@@ -13,9 +13,10 @@ On the fixed grid (``fixed``, ``exponential``) a run has no events: its faults a
 output samples (non-finite, or outside the fault limits). Each fixed-grid run carries a global
 error estimate (`integrators.error_control`); a run whose estimate exceeds the scenario's
 guarantee (``campaign.error_angle_rad``, ``error_length_m``) at a kept sample, or that became
-non-finite, is re-solved by adaptive Dopri8 (`RESOLVE_METHOD`, rtol `RESOLVE_RTOL`) in this
-same call, and the `Batch` records which integrator produced each run. ``adaptive`` runs stop at
-their own faults (`simulation.solve`). Samples after a run's fault are NaN.
+non-finite, is re-solved by the safe integrator (`plan.SAFE_METHOD` at `plan.safe_solver`'s
+rtol) in this same call, and the `Batch` records which integrator produced each run. ``adaptive``
+and ``safe`` runs stop at their own faults (`simulation.solve`). Samples after a run's fault are
+NaN.
 """
 
 from __future__ import annotations
@@ -36,11 +37,13 @@ import numpy as np
 
 from coulomb_formation.campaign.plan import (
     FIXED_GRID,
+    SAFE_METHOD,
     Plan,
     batch_size_for,
     flat_field,
     jacobian,
     rest_state,
+    safe_solver,
 )
 from coulomb_formation.campaign.sampling import sample
 from coulomb_formation.faults import FaultKind, fault_margins
@@ -53,9 +56,6 @@ from coulomb_formation.simulation import Outputs, integrate
 
 STATUS_OK, STATUS_FAILED, STATUS_PENDING = "ok", "failed", "pending"
 
-#: The safe integrator of the runs a fast one cannot do to the guarantee: diffrax Dopri8 with PID
-#: step control at this rtol (atol 1e-2 of it), the scenario's events and step limits.
-RESOLVE_METHOD, RESOLVE_RTOL = "dopri8", 1e-10
 #: Runs re-solved per compiled call (a fixed size, so that one compilation serves a campaign).
 RESOLVE_BATCH = 8
 
@@ -132,10 +132,13 @@ def _first_failure(loop, ts, ys):
 
 def _make_batch_fn(plan: Plan, solver: Solver | None = None) -> BatchProgram:
     """The batch program of ``plan``; with ``solver``, that of the adaptive integrator with
-    these settings (the re-solve of flagged runs)."""
+    these settings (the re-solve of flagged runs). The safe integrator is the adaptive one with
+    `plan.safe_solver`."""
     ts = jnp.asarray(plan.ts)
     cfg = plan.scenario.campaign
     static, treedef = plan.static, plan.treedef
+    if solver is None and plan.integrator == "safe":
+        solver = safe_solver(plan.scenario)
     integrator = "adaptive" if solver is not None else plan.integrator
     solver, sample_s = solver or plan.scenario.solver, plan.scenario.controller.sample_s
 
@@ -246,19 +249,10 @@ def _cached_plan(scenario_toml: str, batch_size: int) -> tuple[Plan, BatchProgra
     return plan, _make_batch_fn(plan)
 
 
-def resolve_solver(solver: Solver) -> Solver:
-    """The scenario's [solver] as the re-solve uses it: `RESOLVE_METHOD` at rtol at most
-    `RESOLVE_RTOL` and atol at most 1e-2 of that."""
-    rtol = min(solver.rtol, RESOLVE_RTOL)
-    return solver.model_copy(
-        update={"method": RESOLVE_METHOD, "rtol": rtol, "atol": min(solver.atol, 1e-2 * rtol)}
-    )
-
-
 @functools.lru_cache(maxsize=4)
 def _resolve_program(scenario_toml: str, batch_size: int) -> BatchProgram:
     plan, _ = _cached_plan(scenario_toml, batch_size)
-    return _make_batch_fn(plan, resolve_solver(plan.scenario.solver))
+    return _make_batch_fn(plan, safe_solver(plan.scenario))
 
 
 def _resolve(
@@ -318,7 +312,7 @@ def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) ->
     if flagged.size:
         error = np.asarray(solution.error)  # the fast integrator's, kept for the store
         solution = _resolve(scenario_toml, plan, table, flagged, solution)._replace(error=error)
-        labels[flagged] = f"adaptive-{RESOLVE_METHOD}"
+        labels[flagged] = f"adaptive-{SAFE_METHOD}"
     solution = solution._replace(steps=np.asarray(solution.steps, dtype=np.int64))
     failed = np.asarray(solution.status) != FaultKind.COMPLETED
     reasons = [

@@ -32,6 +32,7 @@ from coulomb_formation.models.conversions import reduced_to_cartesian
 from coulomb_formation.scenario import (
     Scenario,
     ScenarioError,
+    Solver,
     UniformDispersion,
     set_key,
     validate_scenario,
@@ -58,25 +59,57 @@ STABILITY_SAFETY = 0.9
 
 
 def choose_integrator(scenario: Scenario) -> str:
-    """The integrator of ``campaign.integrator = "auto"``: "adaptive" for a sampled controller
-    (the fixed grid integrates the continuous law); "exponential" (ETDRK4) for the reduced model
-    under a law returning charge products (the paper's: inside the boundary layer its closed-loop
-    Jacobian stays that at the target, which ETDRK4 integrates exactly); "fixed" (Bosh3 at its
-    stability limit, its error estimate carried by the linearised flow) otherwise: laws whose
-    Jacobian moves (charge limits, moving references: formation-keeping, smc-realizable), where
-    it kept the speed of the unguarded grid with no run re-solved (1 000 reduced `keeping` runs
-    of 96 h, benchmarks/keeping_campaign.py), and the truth model, where the estimate of 96 h
-    runs is above the default guarantee for every run, which are then all re-solved (correct,
-    slow: docs/benchmarks.md). A wrong choice costs time, not accuracy: the runs the fast
-    integrator cannot do to the guarantee are re-solved (`batch`)."""
+    """The integrator of ``campaign.integrator = "auto"``, chosen by measurement
+    (docs/monte-carlo.md#batch-integrators):
+
+    - "adaptive" for a sampled controller (the fixed grid integrates the continuous law);
+    - "safe" (`SAFE_METHOD` at `safe_solver`'s rtol) for the truth model: over 96 h its closed
+      loop magnifies a local error up to ~300x (the local errors of a `keeping` run carried by
+      the exact linearised step map, benchmarks/truth_integrators.py), so that no fixed grid
+      at its stability limit meets the default guarantee (Bosh3 1.4x, Tsit5 2.1x over it at
+      96 h), ETDRK4 with the Jacobian at rest diverges (the stiff directions turn with the
+      line), and every fixed-grid run was re-solved anyway, after a wasted fast pass;
+    - "exponential" (ETDRK4) for the reduced model under a law returning charge products (the
+      paper's: inside the boundary layer its closed-loop Jacobian stays that at the target,
+      which ETDRK4 integrates exactly);
+    - "fixed" (Bosh3 at its stability limit, its error estimate carried by the linearised flow)
+      otherwise: reduced-model laws whose Jacobian moves (charge limits, moving references:
+      formation-keeping, smc-realizable), where it kept the speed of the unguarded grid with no
+      run re-solved (1 000 reduced `keeping` runs of 96 h, benchmarks/keeping_campaign.py).
+
+    A wrong choice costs time, not accuracy: the runs a fast integrator cannot do to the
+    guarantee are re-solved by the safe one (`batch`)."""
     from coulomb_formation.control import get_controller
 
     if scenario.controller.sample_s:
         return "adaptive"
-    products = get_controller(scenario.controller.name).output == "products"
-    if products and scenario.formation.model == "collinear":
+    if scenario.formation.model == "cartesian":
+        return "safe"
+    if get_controller(scenario.controller.name).output == "products":
         return "exponential"
     return "fixed"
+
+
+#: The safe integrator: the one that re-solves the runs a fast integrator cannot do to the
+#: guarantee, and the truth model's (`choose_integrator`): diffrax Dopri8 with PID step control.
+SAFE_METHOD = "dopri8"
+#: Its rtol for a guarantee of 1e-6 rad and 1e-6 m (the paper's), scaled with the guarantee
+#: (`safe_solver`): measured on 8 dispersed truth-model `keeping` runs of 96 h against Dopri8 at
+#: rtol 1e-12, rtol 1e-9 (the default guarantee's, 1e-5 rad) is 1.2e-6 rad and 2.5e-4 m off,
+#: 1e-8 is 1.9e-5 rad off (benchmarks/truth_integrators.py).
+SAFE_RTOL_PER_MICRO = 1e-10
+
+
+def safe_solver(scenario: Scenario) -> Solver:
+    """The scenario's [solver] as the safe integrator uses it: `SAFE_METHOD`, rtol the smallest
+    of the scenario's and `SAFE_RTOL_PER_MICRO` times the guarantee in units of 1e-6 (rad for
+    ``campaign.error_angle_rad``, m for ``error_length_m``), atol at most 1e-2 of that."""
+    cfg, solver = scenario.campaign, scenario.solver
+    guarantee = min(cfg.error_angle_rad, cfg.error_length_m) / 1e-6
+    rtol = min(solver.rtol, SAFE_RTOL_PER_MICRO * max(guarantee, 1e-3))
+    return solver.model_copy(
+        update={"method": SAFE_METHOD, "rtol": rtol, "atol": min(solver.atol, 1e-2 * rtol)}
+    )
 
 
 def with_value(scenario: Scenario, key: str, value: float) -> Scenario:
@@ -279,11 +312,14 @@ class Plan:
     @property
     def label(self) -> str:
         """The name the store gives the runs of this plan's integrator: "etdrk4", the fixed
-        grid's method ("bosh3", ...), or "adaptive-" and the [solver] method."""
+        grid's method ("bosh3", ...), or "adaptive-" and the [solver] method (`SAFE_METHOD` for
+        the safe integrator)."""
         if self.integrator == "exponential":
             return "etdrk4"
         if self.integrator == "fixed":
             return self.scenario.campaign.method
+        if self.integrator == "safe":
+            return f"adaptive-{SAFE_METHOD}"
         return f"adaptive-{self.scenario.solver.method}"
 
     def fingerprint(self) -> dict[str, Any]:

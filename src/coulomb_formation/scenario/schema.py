@@ -401,29 +401,32 @@ class Campaign(_Section):
     benchmarks/montecarlo.py.
 
     ``integrator = "auto"`` (default): chosen per scenario (`campaign.plan.choose_integrator`):
-    ``"exponential"`` for the reduced model under a law returning charge products (the paper's:
-    its closed-loop Jacobian stays that at the target), ``"adaptive"`` for a sampled controller,
-    ``"fixed"`` otherwise (laws whose Jacobian moves: charge limits, moving references, the truth
-    model). ``"fixed"``: explicit Runge-Kutta ``method`` on a fixed time grid shared by all runs
-    of a batch (no lockstep waste under vmap): steps of ``start_dt_s`` (None: 1 s) for the first
-    ``start_s`` (None: 1200 s; the initial transient of the boundary layer), then ``dt_s``
-    (None: 90 % of the method's explicit stability limit for the closed loop).
+    ``"adaptive"`` for a sampled controller, ``"safe"`` for the truth model, ``"exponential"``
+    for the reduced model under a law returning charge products (the paper's: its closed-loop
+    Jacobian stays that at the target), ``"fixed"`` otherwise (reduced-model laws whose Jacobian
+    moves: charge limits, moving references). ``"fixed"``: explicit Runge-Kutta ``method`` on a
+    fixed time grid shared by all runs of a batch (no lockstep waste under vmap): steps of
+    ``start_dt_s`` (None: 1 s) for the first ``start_s`` (None: 1200 s; the initial transient of
+    the boundary layer), then ``dt_s`` (None: 90 % of the method's explicit stability limit for
+    the closed loop).
     ``"exponential"``: ETDRK4 (integrators/etdrk4.py) on the same kind of grid, the closed-loop
     Jacobian at the target integrated exactly, ``start_dt_s`` None: 0.5 s, ``start_s`` None: 300 s,
     ``dt_s`` None: 300 s
     (at most ``output_dt_s``).
     ``"adaptive"``: the scenario's ``[solver]`` (diffrax PID step control), vmapped.
+    ``"safe"``: adaptive Dopri8 at rtol 1e-10 per 1e-6 of the guarantee below (1e-9 for the
+    default 1e-5 rad; `campaign.plan.safe_solver`), vmapped.
     Accuracy: a run stored ``ok`` by ``fixed`` or ``exponential`` has a global error estimate at
     every sample within ``error_angle_rad`` (angles) and ``error_length_m`` (lengths, positions);
-    a run whose estimate is larger is re-solved by adaptive Dopri8 (rtol 1e-10) and labelled so
-    in the store (docs/monte-carlo.md#accuracy).
+    a run whose estimate is larger is re-solved by the safe integrator and labelled so in the
+    store (docs/monte-carlo.md#accuracy).
     Success (campaign-report): over the last 6 h of the run (`reporting.metrics.WINDOW_H`, the
     steady-state window of ``coulomb reproduce``) |l12 - l12_d|, |l23 - l23_d| <= length_tol_m
     and |theta - theta_d|, |psi - psi_d| <= angle_tol_rad.
     """
 
-    integrator: Literal["auto", "fixed", "exponential", "adaptive"] = Field(
-        "auto", description="auto, fixed, exponential or adaptive (docs/monte-carlo.md)"
+    integrator: Literal["auto", "fixed", "exponential", "adaptive", "safe"] = Field(
+        "auto", description="auto, fixed, exponential, adaptive or safe (docs/monte-carlo.md)"
     )
     method: Literal["bosh3", "tsit5", "dopri5", "ralston", "heun"] = Field(
         "bosh3", description="explicit Runge-Kutta method of the fixed grid"
