@@ -216,10 +216,11 @@ def test_saturated_emitter_and_eclipse_against_the_charge_dynamics():
 
 @pytest.fixture(scope="module")
 def booms_run(tmp_path_factory, runner):
-    """``coulomb run keeping-storm-booms`` for 3 minutes (30 s outputs)."""
+    """``coulomb run keeping-storm-booms`` for 6 minutes (7.5 s outputs: 49 samples, the count
+    the quasi-static test's window has, so that the loop's outputs compile once for both)."""
     out = tmp_path_factory.mktemp("booms")
     args = ["run", "keeping-storm-booms", "--out", str(out)]
-    args += ["--set", "duration_h=0.05", "--set", "output_dt_s=30"]
+    args += ["--set", "duration_h=0.1", "--set", "output_dt_s=7.5"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     ds = xr.load_dataset(out / "result.nc", engine="h5netcdf")
@@ -330,15 +331,20 @@ def test_run_page_shows_the_actuation(booms_run):
 
 
 @pytest.mark.slow
-def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics():
-    """keeping-storm-booms 5 min after its start (errors of 1 m and 0.1 rad: the potentials
+def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics(booms_run):
+    """keeping-storm-booms 5 min after its start (`booms_run`'s state then) (errors of 1 m and 0.1 rad: the potentials
     move fast) for 20 s, twice: the library's quasi-static loop, and the full charge dynamics
     dQ/dt = I_emit + I_env(V), V = C^-1 Q, with the emitters' local loop
     I_emit = clip(C_cc (V_cmd - V)/tau - I_env, +-I_max), tau = 1 ms, the plasma currents and
     the multi-sphere forces all in numpy (msm_reference), integrated with Radau; the law is the
-    same. The potentials agree within the quasi-static model's own lag estimate and the
-    trajectories to far below a micrometre."""
-    sc = load_scenario("keeping-storm-booms", ["duration_h=0.01", "output_dt_s=2"])
+    same (both from booms_run's last state). The potentials agree within the quasi-static model's own lag estimate and the
+    trajectories to far below a micrometre.
+
+    (Every jitted callable is called with t as np.float64, never a Python float: a weakly typed
+    t is another signature and would compile the law and the field a second time; the outputs
+    are compiled once, for the 41 samples, and give the reference's starting charges too.)"""
+    _, booms, _ = booms_run
+    sc = load_scenario_from(booms)
     a = assemble(sc)
     loop = a.loop
     spheres, lam, kc = _spheres(sc), sc.physics.debye_length_m, sc.physics.coulomb_constant
@@ -353,13 +359,14 @@ def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics():
         return acc + length_accelerations_to_craft(y, loop.disturbance(t))
 
     def mechanics(t, y, forces):
-        return np.concatenate([y[:, 3:], np.asarray(accelerations(t, y, forces))], axis=1)
+        return np.concatenate([y[:, 3:], np.asarray(accelerations(np.float64(t), y, forces))], 1)
 
     def stiff(t, state):
         y, q_craft = state[:18].reshape(3, 6), state[18:]
         solve, cap = msm_arrays(y[:, :3], spheres, kc=kc, lam=lam)
         v = np.linalg.solve(cap, q_craft)
-        v_cmd = np.clip(np.linalg.solve(cap, np.asarray(law(t, jnp.asarray(y)))), -v_max, v_max)
+        q_law = np.asarray(law(np.float64(t), jnp.asarray(y)))
+        v_cmd = np.clip(np.linalg.solve(cap, q_law), -v_max, v_max)
         i_env = np.array([_env_current(v[c], spheres[c], 1.0) for c in range(3)])
         i_emit = np.clip(np.diag(cap) * (v_cmd - v) / tau - i_env, -i_max, i_max)
         return np.concatenate([mechanics(t, y, solve(v)[1]).ravel(), i_emit + i_env])
@@ -373,26 +380,27 @@ def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics():
     np.testing.assert_allclose(solve0([3e4, -1e4, 2e4])[1], f_loops, rtol=1e-10)
 
     def qs_rhs(t, y):
-        return np.asarray(qs_field(t, jnp.asarray(y.reshape(3, 6)))).ravel()
+        return np.asarray(qs_field(np.float64(t), jnp.asarray(y.reshape(3, 6)))).ravel()
 
     # from the state at 5 min (the line still converging, the potentials moving; at t = 0 the
-    # law's allocation switches at every evaluation: z z' = 0 there)
+    # law's allocation switches at every evaluation: z z' = 0 there), booms_run's sample then
     # (any state 5 min in will do: both integrations below start from the same one)
-    start = solve_ivp(qs_rhs, (0, 300), y0.ravel(), method="DOP853", rtol=1e-7, atol=1e-9)
-    assert start.success
-    ts = np.linspace(300.0, 320.0, 41)
-    y_start = start.y[:, -1].reshape(3, 6)
-    out0 = loop.outputs(jnp.asarray(ts[:1]), jnp.asarray(y_start[None]))
-    state0 = np.concatenate([y_start.ravel(), np.asarray(out0.charges[0])])
-    scale = np.concatenate([np.full(18, 1e-12), np.full(3, 1e-16)])
+    last = booms.sel(time=300.0)
+    ts = np.linspace(300.0, 320.0, booms.sizes["time"])
+    y_start = np.concatenate(
+        [last[name].transpose("craft", "axis").values for name in ("position", "velocity")], 1
+    )
     span = (ts[0], ts[-1])
+    qs = solve_ivp(qs_rhs, span, y_start.ravel(), "DOP853", t_eval=ts, rtol=1e-12, atol=1e-14)
+    ys_qs = qs.y.T.reshape(-1, 3, 6)
+    np.testing.assert_array_equal(ys_qs[0], y_start)
+    outs = loop.outputs(jnp.asarray(ts), jnp.asarray(ys_qs))
+    state0 = np.concatenate([y_start.ravel(), np.asarray(outs.charges[0])])
+    scale = np.concatenate([np.full(18, 1e-12), np.full(3, 1e-16)])
     ref = solve_ivp(stiff, span, state0, method="Radau", t_eval=ts, rtol=1e-10, atol=scale)
     assert ref.success
-    qs = solve_ivp(qs_rhs, span, y_start.ravel(), "DOP853", t_eval=ts, rtol=1e-12, atol=1e-14)
     ys_ref = ref.y[:18].T.reshape(-1, 3, 6)
-    ys_qs = qs.y.T.reshape(-1, 3, 6)
     assert np.abs(ys_ref[:, :, :3] - ys_qs[:, :, :3]).max() < 1e-7
-    outs = loop.outputs(jnp.asarray(ts), jnp.asarray(ys_qs))
     v_qs = np.asarray(outs.actuation["potential"])
     lag = np.asarray(outs.actuation["quasi_static_lag"])
     v_ref = np.stack(
