@@ -31,13 +31,15 @@ from coulomb_formation.tuning.search import search
 
 @pytest.mark.slow
 def test_rk_solve_matches_the_campaign_fixed_grid():
-    """The flattened scan takes diffrax's Bosh3 steps on the same grid: same states."""
+    """The flattened scan takes diffrax's Bosh3 steps on the same grid: same states. (The
+    reference is jitted as the campaign's batch jits it: one compilation, not one per op.)"""
     sc = load_scenario("keeping", ["duration_h=1", "output_dt_s=300"])
     loop = assemble(sc).loop
     ts = output_times(3600.0, 300.0)
     segments = fixed_grid(ts, 600.0, 1.0, 17.0)
     x0 = jnp.asarray(sc.initial.as_list())
-    ref = np.asarray(fixed_grid_solve(loop, x0, ts, segments, "bosh3")[0])  # (states, estimate)
+    # (states, estimate)
+    ref = np.asarray(jax.jit(lambda x: fixed_grid_solve(loop, x, ts, segments, "bosh3")[0])(x0))
     ours = np.asarray(jax.jit(lambda x: rk_solve(loop, x, *step_times(ts, segments)))(x0))
     assert ref.shape == ours.shape == (len(ts), 8)
     np.testing.assert_allclose(ours, ref, rtol=1e-12, atol=1e-14)
