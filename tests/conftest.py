@@ -4,6 +4,7 @@ parameters for the truth-model and analysis tests.
 
 * `paper_run`: ``coulomb run paper`` (24 h, reduced model): result.nc, summary.json, report.html,
   figures/;
+* `keeping_run`: `simulate` of the built-in `keeping` (reduced model, 96 h);
 * `truth_cli_run`: ``coulomb run truth-open-loop --set duration_h=2`` (truth model, 2 h);
 * `campaign_store`: a small campaign (tests/campaign_support.py) and `campaign_report_run`,
   ``coulomb campaign-report`` of it;
@@ -56,6 +57,16 @@ def cli_run(runner, out, *args):
 def paper_run(tmp_path_factory, runner):
     """``coulomb run paper --out DIR`` once per session: (folder, dataset, summary, cli result)."""
     return cli_run(runner, tmp_path_factory.mktemp("paper_run"), "paper")
+
+
+@pytest.fixture(scope="session")
+def keeping_run():
+    """`simulate` of the built-in `keeping` as it is (reduced model, 96 h), once per session
+    (tests/test_formation_keeping.py, tests/test_physics_claims.py)."""
+    from coulomb_formation.scenario import load_scenario
+    from coulomb_formation.simulation import simulate
+
+    return simulate(load_scenario("keeping"))
 
 
 @pytest.fixture(scope="session")

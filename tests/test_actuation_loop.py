@@ -332,17 +332,17 @@ def test_run_page_shows_the_actuation(booms_run):
 
 @pytest.mark.slow
 def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics(booms_run):
-    """keeping-storm-booms 5 min after its start (`booms_run`'s state then) (errors of 1 m and 0.1 rad: the potentials
-    move fast) for 20 s, twice: the library's quasi-static loop, and the full charge dynamics
-    dQ/dt = I_emit + I_env(V), V = C^-1 Q, with the emitters' local loop
+    """keeping-storm-booms 5 min after its start (`booms_run`'s state then; errors of 1 m and
+    0.1 rad: the potentials move fast) for 20 s, twice: the library's quasi-static loop, and the
+    full charge dynamics dQ/dt = I_emit + I_env(V), V = C^-1 Q, with the emitters' local loop
     I_emit = clip(C_cc (V_cmd - V)/tau - I_env, +-I_max), tau = 1 ms, the plasma currents and
     the multi-sphere forces all in numpy (msm_reference), integrated with Radau; the law is the
-    same (both from booms_run's last state). The potentials agree within the quasi-static model's own lag estimate and the
+    same. The potentials agree within the quasi-static model's own lag estimate and the
     trajectories to far below a micrometre.
 
     (Every jitted callable is called with t as np.float64, never a Python float: a weakly typed
     t is another signature and would compile the law and the field a second time; the outputs
-    are compiled once, for the 41 samples, and give the reference's starting charges too.)"""
+    are compiled once (for as many samples as booms_run has) and give the reference's starting charges too.)"""
     _, booms, _ = booms_run
     sc = load_scenario_from(booms)
     a = assemble(sc)

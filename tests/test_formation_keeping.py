@@ -19,11 +19,6 @@ TRUTH = ["formation.model=cartesian"]
 Q_MAX = 4 * np.pi * EPSILON_0 * 2.0 * 40e3
 
 
-@pytest.fixture(scope="module")
-def keeping_run():
-    return simulate(load_scenario("keeping"))
-
-
 def _last_hours(ds, hours):
     return ds.where(ds.time >= float(ds.time[-1]) - hours * 3600.0, drop=True)
 
@@ -63,9 +58,11 @@ def test_keeping_damps_both_angles(keeping_run):
 
 
 @pytest.mark.slow
-def test_paper_smc_leaves_angles_librating():
-    """The paper's law cannot move theta: after 24 h theta still librates at ~0.1 rad."""
-    ds = simulate(load_scenario("paper"))
+def test_paper_smc_leaves_angles_librating(paper_run):
+    """The paper's law cannot move theta: after 24 h theta still librates at ~0.1 rad (the
+    session's ``coulomb run paper``, conftest.py)."""
+    ds = paper_run[1]
+    assert float(ds.time[-1]) == 24 * 3600.0
     assert float(np.abs(ds.theta.where(ds.time >= 18 * 3600.0)).max()) > 0.09
 
 
@@ -79,7 +76,7 @@ def test_in_plane_mode_is_damped_by_size_control():
     sc = validate_scenario(data)
     loop = assemble(sc).loop
     x_eq = jnp.array([0.0, 0.0, 40.0, 30.0, 0.0, 0.0, 0.0, 0.0])
-    jac = np.asarray(jax.jacfwd(lambda x: loop(0.0, x))(x_eq))
+    jac = np.asarray(jax.jit(jax.jacfwd(lambda x: loop(0.0, x)))(x_eq))
     w = sc.orbit.mean_motion
     eig = np.linalg.eigvals(jac) / w
     # in-plane pair: eigenvalues of [[0, 1], [-3, -kappa_psi]] in units of W

@@ -34,7 +34,6 @@ from coulomb_formation.models.conversions import (
 from coulomb_formation.models.disturbance import NoDisturbance
 from coulomb_formation.physics.coulomb import coulomb_force
 from coulomb_formation.scenario import load_scenario
-from coulomb_formation.simulation import simulate
 
 W = 7.2921159e-5  # rad/s, the project's GEO rate (docs/physics.md#constants)
 K_PAPER = 8.99e9  # N m^2/C^2, seed paper below Eq. 10
@@ -208,11 +207,6 @@ def test_averaged_amplitude_decays_like_t_to_the_minus_1_over_16_below_A_off():
     t1, t2 = 1e4 * 3600.0, 1e5 * 3600.0  # the log term of the closed form fades slowly
     slope = np.log(averaged_amplitude(t2) / averaged_amplitude(t1)) / np.log(t2 / t1)
     assert slope == pytest.approx(-1 / n, rel=0.05)
-
-
-@pytest.fixture(scope="module")
-def keeping_run():
-    return simulate(load_scenario("keeping"))  # reduced model, 96 h (~15 s)
 
 
 @pytest.mark.slow
