@@ -310,7 +310,9 @@ def test_bad_actuation_settings_are_errors():
 @pytest.mark.slow
 def test_forces_are_differentiable_through_saturation():
     """d(force)/d(law charges) through the potential commands, the held and the saturated
-    branches (craft 1 saturates at 100 uA) agrees with central differences; and it vmaps."""
+    branches (craft 1 saturates at 100 uA) agrees with central differences; and it vmaps.
+    (The differences and the single values are of the jitted force: one compilation, not
+    op-by-op dispatch.)"""
     layout = es.single_sphere_layout(jnp.ones(3))
     rho = jnp.array([[40.0, 0, 0], [0.0, 0, 0], [-30.0, 0, 0]])
     a = act.make_actuation("potential", 1e-4, 4e4)
@@ -319,11 +321,12 @@ def test_forces_are_differentiable_through_saturation():
     def force(q):
         return act.actuate(rho, q, layout, KC, 525.0, a, storm(), 1.0).forces_N[0, 0]
 
+    one = jax.jit(force)
     state = actuate(rho, q, layout, KC, 525.0, a, storm(), 1.0)
     assert np.asarray(state.saturated).tolist() == [True, False, False]
     grad = np.asarray(jax.jit(jax.grad(force))(q))
     h = 1e-12
-    fd = [(force(q.at[i].add(h)) - force(q.at[i].add(-h))) / (2 * h) for i in range(3)]
+    fd = [(one(q.at[i].add(h)) - one(q.at[i].add(-h))) / (2 * h) for i in range(3)]
     np.testing.assert_allclose(grad, fd, rtol=1e-6)
     batch = jax.jit(jax.vmap(force))(jnp.stack([q, 0.5 * q]))
-    np.testing.assert_allclose(batch, [force(q), force(0.5 * q)], rtol=1e-12)
+    np.testing.assert_allclose(batch, [one(q), one(0.5 * q)], rtol=1e-12)
