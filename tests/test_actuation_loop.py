@@ -342,7 +342,8 @@ def test_quasi_static_closed_loop_matches_the_stiff_charge_dynamics(booms_run):
 
     (Every jitted callable is called with t as np.float64, never a Python float: a weakly typed
     t is another signature and would compile the law and the field a second time; the outputs
-    are compiled once (for as many samples as booms_run has) and give the reference's starting charges too.)"""
+    are compiled once, for as many samples as booms_run has (its compilation is reused), and
+    give the reference's starting charges too.)"""
     _, booms, _ = booms_run
     sc = load_scenario_from(booms)
     a = assemble(sc)
