@@ -156,12 +156,18 @@ def _pd_scenario(kd=3e-3):
     )
 
 
+@pytest.fixture(scope="module")
+def pd_problem():
+    """The PD scenario's problem in kd under `PD_COST`, compiled once for the two tunes below."""
+    return TuningProblem(_pd_scenario(), params=["kd"], cost=PD_COST)
+
+
 @pytest.mark.slow
-def test_tune_finds_the_closed_form_optimum_of_a_user_law(tmp_path):
+def test_tune_finds_the_closed_form_optimum_of_a_user_law(tmp_path, pd_problem):
     """e'' + kd e' + kp e = 0 from e(0) = 1 m: int e^2 dt = (kd^2 + kp) / (2 kd kp), least at
     kd = sqrt(kp) (damping ratio 1/2). The tuner, through the user's registered law, finds it."""
-    sc = _pd_scenario()
-    pb = TuningProblem(sc, params=["kd"], cost=PD_COST)
+    sc, pb = _pd_scenario(), pd_problem
+    assert pb.scenario == sc
     lines = []
     result = tune([pb], iterations=20, progress=lambda it: lines.append(it))
     kd = result.final_gains["kd"]
@@ -196,11 +202,11 @@ def test_public_cost_and_grad_of_a_user_law_is_the_closed_form_derivative():
 
 
 @pytest.mark.slow
-def test_search_then_lbfgs_find_the_closed_form_optimum_from_far(tmp_path):
+def test_search_then_lbfgs_find_the_closed_form_optimum_from_far(pd_problem):
     """The search stage (`search.search`, vmapped populations) moves kd from 3x its optimum
     sqrt(kp) = 1e-3 to within 10 %, and L-BFGS from its best set to 1e-3 relative: the two
     stages of `run_tune`."""
-    pb = TuningProblem(_pd_scenario(), params=["kd"], cost=PD_COST)
+    pb = pd_problem
     found = search([pb], generations=10, population=8, seed=1)
     duration = 12 * 3600.0
     optimum = (1e-6 + 1e-6) / (2 * 1e-3 * 1e-6) / duration  # (kd^2 + kp) / (2 kd kp T), kd = 1e-3
