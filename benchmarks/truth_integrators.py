@@ -141,7 +141,8 @@ def main() -> None:
         ys, est = jax.block_until_ready(fn(inputs))
         warm = time.perf_counter() - start
         err, ang, length = actual(ys)
-        est_text = f"{np.nanmax(est):.2g}" if np.isfinite(np.nanmax(est)) else "-"
+        est = np.asarray(est)
+        est_text = "-" if np.all(np.isnan(est)) else f"{np.nanmax(est):.2g}"
         print(f"| {label} | {np.nanmax(err):.2g} | {ang * GUARANTEE[0]:.1e} | "
               f"{length * GUARANTEE[1]:.1e} | {est_text} | {first:.1f} | {warm:.2f} | "
               f"{days / warm:.1f} |", flush=True)  # fmt: skip

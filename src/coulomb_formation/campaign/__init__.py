@@ -40,8 +40,9 @@ changes the program (solver, controller.name, ...) cannot be dispersed. Four int
   solver's tolerances: not checked against the guarantee below).
 * ``safe`` (the truth model's choice): adaptive Dopri8 under vmap at rtol 1e-10 per 1e-6 of the
   guarantee below (`plan.safe_solver`), the integrator that also re-solves flagged runs. The truth
-  model magnifies local errors by up to a few hundred times over 96 h, so that no fixed grid at
-  its stability limit meets the guarantee there (docs/monte-carlo.md#truth-model-integrator).
+  model carries a fixed grid's local errors to 270 times the guarantee at 96 h, so that no fixed
+  grid at its stability limit meets the guarantee there
+  (docs/monte-carlo.md#truth-model-integrator).
 
 ``auto`` (the default) picks one per scenario (`plan.choose_integrator`). Every ``fixed`` and
 ``exponential`` run carries a global error estimate (`integrators.error_control`,

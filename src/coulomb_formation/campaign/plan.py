@@ -64,11 +64,11 @@ def choose_integrator(scenario: Scenario) -> str:
 
     - "adaptive" for a sampled controller (the fixed grid integrates the continuous law);
     - "safe" (`SAFE_METHOD` at `safe_solver`'s rtol) for the truth model: over 96 h its closed
-      loop magnifies a local error up to ~300x (the local errors of a `keeping` run carried by
+      loop carries Bosh3's local errors to 270x the guarantee at 96 h, 0.54x at 24 h (carried by
       the exact linearised step map, benchmarks/truth_integrators.py), so that no fixed grid
-      at its stability limit meets the default guarantee (Bosh3 1.4x, Tsit5 2.1x over it at
-      96 h), ETDRK4 with the Jacobian at rest diverges (the stiff directions turn with the
-      line), and every fixed-grid run was re-solved anyway, after a wasted fast pass;
+      at its stability limit meets the default guarantee (Bosh3 2.6x, Tsit5 6.1x over it on 8
+      runs of 96 h), ETDRK4 with the Jacobian at rest diverges (the stiff directions turn with
+      the line), and every fixed-grid run was re-solved anyway, after a wasted fast pass;
     - "exponential" (ETDRK4) for the reduced model under a law returning charge products (the
       paper's: inside the boundary layer its closed-loop Jacobian stays that at the target,
       which ETDRK4 integrates exactly);
@@ -95,7 +95,7 @@ def choose_integrator(scenario: Scenario) -> str:
 SAFE_METHOD = "dopri8"
 #: Its rtol for a guarantee of 1e-6 rad and 1e-6 m (the paper's), scaled with the guarantee
 #: (`safe_solver`): measured on 8 dispersed truth-model `keeping` runs of 96 h against Dopri8 at
-#: rtol 1e-12, rtol 1e-9 (the default guarantee's, 1e-5 rad) is 1.2e-6 rad and 2.5e-4 m off,
+#: rtol 1e-12, rtol 1e-9 (the default guarantee's, 1e-5 rad) is 1.6e-6 rad and 2.5e-4 m off,
 #: 1e-8 is 1.9e-5 rad off (benchmarks/truth_integrators.py).
 SAFE_RTOL_PER_MICRO = 1e-10
 

@@ -8,9 +8,9 @@ campaign measures eps at every output sample in units of the scenario's guarante
 (``campaign.error_angle_rad``, ``campaign.error_length_m``, `error_measure`) and stores a run
 from the fast integrator only if the largest measure over its kept samples is at most
 `ACCEPT` of its integrator; any other run is re-solved by the safe adaptive integrator
-(`campaign.batch`, `campaign.plan.safe_solver`). The fixed grid's estimate fails on the truth model (it
-grows without bound there): ``auto`` runs truth-model campaigns on the safe integrator from the
-start (docs/physics.md#error-estimates).
+(`campaign.batch`, `campaign.plan.safe_solver`). The fixed grid's estimate fails on the truth
+model (it grows without bound there): ``auto`` runs truth-model campaigns on the safe integrator
+from the start (docs/physics.md#error-estimates).
 
 ACCEPT comes from measured ratios actual error / estimate: ETDRK4's step doubling bounds the
 pair's error (docs/physics.md#error-estimates), and its estimate was about 14x the actual error
