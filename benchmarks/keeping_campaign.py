@@ -194,6 +194,9 @@ def main() -> None:
                     help="only these campaigns (repeatable; default all)")
     ap.add_argument("--threads", type=int, default=1, help="compute threads of the campaigns")
     args = ap.parse_args()
+    if not args.skip_today and not (Path(args.today_src) / "coulomb_formation").is_dir():
+        ap.error(f"--today-src {args.today_src}: no checkout's src there (make one with "
+                 "`git worktree add --detach DIR f8c4e8b^` and pass DIR/src), or --skip-today")
     if args.quick:
         args.keeping_runs, args.truth_runs, args.reference_runs = 100, 40, 500
         args.paper_runs, args.hours = 500, 24.0
