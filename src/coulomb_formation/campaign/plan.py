@@ -60,7 +60,7 @@ STABILITY_SAFETY = 0.9
 
 def choose_integrator(scenario: Scenario) -> str:
     """The integrator of ``campaign.integrator = "auto"``, chosen by measurement
-    (docs/monte-carlo.md#batch-integrators):
+    (docs/monte-carlo.md, "Batch integrators, chosen by measurement"):
 
     - "adaptive" for a sampled controller (the fixed grid integrates the continuous law);
     - "safe" (`SAFE_METHOD` at `safe_solver`'s rtol) for the truth model: over 96 h its closed
