@@ -25,7 +25,6 @@ import argparse
 import os
 import time
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -47,10 +46,7 @@ def program(plan, segments, guarded: bool):
     constants = [jnp.asarray(leaf) for leaf in plan.leaves]
 
     def one(dispersed):
-        leaves = list(constants)
-        for i, value in zip(plan.varying_leaves, dispersed, strict=True):
-            leaves[i] = value
-        loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(plan.treedef, leaves), plan.static)
+        loop, x0 = plan.run_loop(dispersed, constants)
         field, rest = flat_field(loop, x0.shape), rest_state(loop, cartesian=False)
         lin = jacobian(field, 0.0, rest.ravel())
         if guarded:

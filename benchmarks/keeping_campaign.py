@@ -90,7 +90,6 @@ def _paper_program(runs: int, method: str, rtol: float, atol: float):
     """(jit(vmap) of a bare diffeqsolve of the paper's law, its inputs): 24 h, outputs every
     600 s, the README's dispersions, seed 0."""
     import diffrax
-    import equinox as eqx
     import jax
     import jax.numpy as jnp
 
@@ -106,10 +105,7 @@ def _paper_program(runs: int, method: str, rtol: float, atol: float):
     solver = {"dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8}[method]()
 
     def one(dispersed):
-        leaves = list(consts)
-        for i, v in zip(plan.varying_leaves, dispersed, strict=True):
-            leaves[i] = v
-        loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(plan.treedef, leaves), plan.static)
+        loop, x0 = plan.run_loop(dispersed, consts)
         return diffrax.diffeqsolve(
             diffrax.ODETerm(loop), solver, ts[0], ts[-1], None, x0,
             saveat=diffrax.SaveAt(ts=ts), max_steps=200_000, throw=False,

@@ -42,7 +42,6 @@ def main() -> None:
     args = ap.parse_args()
 
     import diffrax
-    import equinox as eqx
     import jax
     import jax.numpy as jnp
 
@@ -67,10 +66,7 @@ def main() -> None:
         consts = [jnp.asarray(v) for v in plan.leaves]
 
         def build(dispersed):
-            leaves = list(consts)
-            for i, v in zip(plan.varying_leaves, dispersed, strict=True):
-                leaves[i] = v
-            loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(plan.treedef, leaves), plan.static)
+            loop, x0 = plan.run_loop(dispersed, consts)
             return loop, reduced_to_cartesian(x0)
 
         return build

@@ -30,7 +30,6 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import diffrax
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -136,7 +135,6 @@ def _make_batch_fn(plan: Plan, solver: Solver | None = None) -> BatchProgram:
     `plan.safe_solver`."""
     ts = jnp.asarray(plan.ts)
     cfg = plan.scenario.campaign
-    static, treedef = plan.static, plan.treedef
     if solver is None and plan.integrator == "safe":
         solver = safe_solver(plan.scenario)
     integrator = "adaptive" if solver is not None else plan.integrator
@@ -144,14 +142,10 @@ def _make_batch_fn(plan: Plan, solver: Solver | None = None) -> BatchProgram:
 
     # Only the dispersed leaves vary across a batch; the others are closed over as constants so
     # that XLA folds them (vacuum Debye factors, k_c / m, gains...): measured 1.6x faster batches.
-    varying = plan.varying_leaves
     constants = [jnp.asarray(leaf) for leaf in plan.leaves]
 
     def one(dispersed) -> BatchSolution:
-        leaves = list(constants)
-        for i, value in zip(varying, dispersed, strict=True):
-            leaves[i] = value
-        loop, x0 = eqx.combine(jax.tree_util.tree_unflatten(treedef, leaves), static)
+        loop, x0 = plan.run_loop(dispersed, constants)
         y0 = reduced_to_cartesian(x0) if plan.cartesian else x0
         if integrator in FIXED_GRID:
             if integrator == "exponential":
