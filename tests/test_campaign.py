@@ -226,7 +226,7 @@ def test_truth_model_campaign_equals_single_truth_runs(tmp_path):
     assert ds["middle_offset"].dims == ("run", "time")
     assert list(ds.status.values) == ["ok"] * 3
     # auto: the safe integrator from the start (no fast pass, nothing re-solved)
-    assert list(ds.integrator.values) == ["adaptive-dopri8"] * 3
+    assert list(ds.integrator.values) == ["safe-dopri8"] * 3
     assert not ds.resolved.values.any()
     l12, theta = float(ds["initial.l12"][1]), float(ds["initial.theta"][1])
     single = simulate(
@@ -257,7 +257,7 @@ def test_runs_the_fast_integrator_cannot_do_are_re_solved_and_labelled(tmp_path)
     run_campaign(sc, 2, path, seed=SEED, batch_size=2)
     ds = open_campaign(path).load()
     assert list(ds.status.values) == ["ok"] * 2
-    assert list(ds.integrator.values) == ["adaptive-dopri8"] * 2 and ds.resolved.values.all()
+    assert list(ds.integrator.values) == ["safe-dopri8"] * 2 and ds.resolved.values.all()
     assert np.all(ds.error_estimate.values > 1)  # measured: ~430
     l12, theta = float(ds["initial.l12"][1]), float(ds["initial.theta"][1])
     single = simulate(load_scenario("keeping", short + [
@@ -432,3 +432,30 @@ def test_histograms_of_equal_values_get_one_bin():
     np.histogram(limit, bins=bins, range=span)  # what failed before
     assert histogram_bins(np.array([1.0, 2.0])) == (30, None)
     assert histogram_bins(np.zeros(3)) == (1, (-0.5, 0.5))
+
+
+def test_integrators_line_says_which_runs_were_not_checked():
+    """The summary's integrator line: the safe integrator's runs (all of "safe"'s and the
+    re-solved ones) carry their own label, and runs on the scenario's own [solver]
+    (`campaign.integrator = "adaptive"`) are said to be unchecked against the guarantee."""
+    import xarray as xr
+
+    from coulomb_formation.campaign.plan import SAFE_LABEL
+    from coulomb_formation.reporting.campaign_report import integrators_line
+
+    def store(labels, resolved):
+        n = len(labels)
+        return xr.Dataset(
+            {
+                "status": ("run", np.array(["ok"] * (n - 1) + ["pending"], dtype=object)),
+                "integrator": ("run", np.array(labels, dtype=object)),
+                "resolved": ("run", np.array(resolved)),
+            }
+        )
+
+    checked = integrators_line(store(["etdrk4", SAFE_LABEL, "etdrk4", ""], [0, 1, 0, 0]))
+    resolved = "(1 re-solved: error estimate above the guarantee)."
+    assert checked == f"Integrators: etdrk4 2, {SAFE_LABEL} 1 {resolved}"
+    assert SAFE_LABEL != "adaptive-dopri8"
+    mixed = integrators_line(store(["adaptive-dopri8", "adaptive-dopri8", "x"], [0, 0, 0]))
+    assert mixed.endswith("2 on the scenario's [solver], not checked against the guarantee).")

@@ -62,8 +62,8 @@ def test_widely_dispersed_paper_runs_are_stored_only_when_right(tmp_path):
     psi = ds["psi"].values
     assert np.any(np.nanmax(np.abs(psi), axis=1) > np.pi / 2), "no line tumbled in plane"
     labels = ds["integrator"].values
-    assert set(labels) <= {"etdrk4", "adaptive-dopri8"}
-    assert np.sum(labels == "adaptive-dopri8") >= 4 and np.all(ds.resolved == (labels != "etdrk4"))
+    assert set(labels) <= {"etdrk4", "safe-dopri8"}
+    assert np.sum(labels == "safe-dopri8") >= 4 and np.all(ds.resolved == (labels != "etdrk4"))
     assert np.all(ds["error_estimate"].values[~ds.resolved.values] <= 1.0)
     _check("paper", base, ds, 1e-12, 1e-6, 1e-6)
 
@@ -78,6 +78,6 @@ def test_keeping_runs_match_single_runs_to_the_guarantee(tmp_path):
     run_campaign(load_scenario("keeping", base + DISPERSIONS), 4, path, seed=5, batch_size=4)
     ds = open_campaign(path).load()
     assert list(ds.status.values) == ["ok"] * 4
-    assert set(ds["integrator"].values) <= {"bosh3", "adaptive-dopri8"}
+    assert set(ds["integrator"].values) <= {"bosh3", "safe-dopri8"}
     worst = _check("keeping", base, ds, 1e-11, 1e-5, 1e-3)
     assert worst[0] > 0  # the runs are compared

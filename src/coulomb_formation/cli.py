@@ -497,7 +497,7 @@ def campaign_report(
     envelopes of a campaign: summary.md, summary.csv, runs.csv, PNG figures and report.html
     (interactive: envelopes, histograms, a run picker)."""
     from coulomb_formation.reporting.campaign_report import campaign_report as report
-    from coulomb_formation.reporting.campaign_report import display_rows
+    from coulomb_formation.reporting.campaign_report import display_rows, unchecked_runs
 
     folder = (
         out if out is not None else store.with_name(store.name.removesuffix(".zarr") + "-report")
@@ -511,6 +511,8 @@ def campaign_report(
         force=force,
     )
     used = ", ".join(f"{k} {v}" for k, v in rep.integrators.items())
+    if unchecked := unchecked_runs(rep.integrators):
+        used += f" ({unchecked} unchecked: the scenario's [solver])"
     table = Table(
         title=f"{store}: {rep.n_ok} ok, {rep.n_failed} failed, {rep.n_pending} pending"
         + (f"; integrators: {used}, {rep.n_resolved} re-solved" if used else "")

@@ -36,7 +36,7 @@ import numpy as np
 
 from coulomb_formation.campaign.plan import (
     FIXED_GRID,
-    SAFE_METHOD,
+    SAFE_LABEL,
     Plan,
     batch_size_for,
     flat_field,
@@ -86,7 +86,7 @@ class Batch(NamedTuple):
     runs: (B,) run indices; values: {dispersed key: (B,) values}; solution: the
     `BatchSolution` (numpy); status: (B,) "ok" or "failed"; failure_reason: (B,) "" or
     ``KIND at t = T s`` (docs/errors.md); integrator: (B,) the integrator that produced each
-    run (`Plan.label`, or "adaptive-dopri8" for a re-solved run); resolved: (B,) True where the
+    run (`Plan.label`, or `SAFE_LABEL` for a re-solved run); resolved: (B,) True where the
     fast integrator's run was replaced by the safe one.
     """
 
@@ -306,7 +306,7 @@ def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) ->
     if flagged.size:
         error = np.asarray(solution.error)  # the fast integrator's, kept for the store
         solution = _resolve(scenario_toml, plan, table, flagged, solution)._replace(error=error)
-        labels[flagged] = f"adaptive-{SAFE_METHOD}"
+        labels[flagged] = SAFE_LABEL
     solution = solution._replace(steps=np.asarray(solution.steps, dtype=np.int64))
     failed = np.asarray(solution.status) != FaultKind.COMPLETED
     reasons = [

@@ -93,6 +93,10 @@ def choose_integrator(scenario: Scenario) -> str:
 #: The safe integrator: the one that re-solves the runs a fast integrator cannot do to the
 #: guarantee, and the truth model's (`choose_integrator`): diffrax Dopri8 with PID step control.
 SAFE_METHOD = "dopri8"
+#: The store's name for the runs of the safe integrator (all of `"safe"`'s, and the re-solved
+#: runs of the fast ones): distinct from "adaptive-dopri8", the scenario's own [solver] run
+#: unchecked with `"adaptive"`.
+SAFE_LABEL = f"safe-{SAFE_METHOD}"
 #: Its rtol for a guarantee of 1e-6 rad and 1e-6 m (the paper's), scaled with the guarantee
 #: (`safe_solver`): measured on 8 dispersed truth-model `keeping` runs of 96 h against Dopri8 at
 #: rtol 1e-12, rtol 1e-9 (the default guarantee's, 1e-5 rad) is 1.6e-6 rad and 2.5e-4 m off,
@@ -322,14 +326,14 @@ class Plan:
     @property
     def label(self) -> str:
         """The name the store gives the runs of this plan's integrator: "etdrk4", the fixed
-        grid's method ("bosh3", ...), or "adaptive-" and the [solver] method (`SAFE_METHOD` for
-        the safe integrator)."""
+        grid's method ("bosh3", ...), `SAFE_LABEL` for the safe integrator, or "adaptive-" and
+        the scenario's [solver] method (its tolerances, not checked against the guarantee)."""
         if self.integrator == "exponential":
             return "etdrk4"
         if self.integrator == "fixed":
             return self.scenario.campaign.method
         if self.integrator == "safe":
-            return f"adaptive-{SAFE_METHOD}"
+            return SAFE_LABEL
         return f"adaptive-{self.scenario.solver.method}"
 
     def fingerprint(self) -> dict[str, Any]:

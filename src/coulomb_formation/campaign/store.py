@@ -66,7 +66,10 @@ def batch_dataset(plan: Plan, res: Batch, n_runs: int) -> xr.Dataset:
     ds["integrator"] = (
         "run",
         res.integrator[keep].astype(object),
-        {"long_name": "the integrator that produced the run (adaptive-dopri8: re-solved)"},
+        {
+            "long_name": "the integrator that produced the run (safe-dopri8: the safe "
+            "integrator; adaptive-*: the scenario's [solver], not checked against the guarantee)"
+        },
     )
     ds["resolved"] = (
         "run",

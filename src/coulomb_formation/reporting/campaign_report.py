@@ -83,14 +83,28 @@ def integrator_counts(ds: xr.Dataset) -> tuple[dict[str, int], int]:
     return counts, int(np.asarray(ds["resolved"].values)[done].sum())
 
 
+def unchecked_runs(counts: dict[str, int]) -> int:
+    """Runs of ``counts`` on the scenario's own [solver] ("adaptive-*", `campaign.integrator =
+    "adaptive"`): as accurate as its tolerances, not checked against the guarantee."""
+    return sum(v for k, v in counts.items() if k.startswith("adaptive-"))
+
+
 def integrators_line(ds: xr.Dataset) -> str:
-    """The summary's line of integrators, e.g. 'Integrators: etdrk4 990, adaptive-dopri8 10 (10
-    re-solved: error estimate above the guarantee).'; "" for a store without the record."""
+    """The summary's line of integrators, e.g. 'Integrators: etdrk4 990, safe-dopri8 10 (10
+    re-solved: error estimate above the guarantee).'; the runs of "adaptive-*" (the scenario's
+    [solver], `campaign.integrator = "adaptive"`) are said to be unchecked; "" for a store
+    without the record."""
     counts, resolved = integrator_counts(ds)
     if not counts:
         return ""
     parts = ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
-    return f"Integrators: {parts} ({resolved} re-solved: error estimate above the guarantee)."
+    unchecked = unchecked_runs(counts)
+    note = (
+        f"; {unchecked} on the scenario's [solver], not checked against the guarantee"
+        if unchecked
+        else ""
+    )
+    return f"Integrators: {parts} ({resolved} re-solved: error estimate above the guarantee{note})."
 
 
 def with_tolerances(
