@@ -26,9 +26,17 @@ def is_realizable(u):
     a second product.
     """
     u = jnp.asarray(u, dtype=float)
-    p = u[..., 0] * u[..., 1] * u[..., 2]
-    zeros = jnp.sum(u == 0.0, axis=-1)
-    return (p > 0.0) | (zeros >= 2)
+    q12, q13, q23 = _components(u)
+    zeros = (q12 == 0.0).astype(int) + (q13 == 0.0) + (q23 == 0.0)
+    return (q12 * q13 * q23 > 0.0) | (zeros >= 2)
+
+
+def _components(u):
+    """(Q12, Q13, Q23) of products u (..., 3) as three arrays (...). The allocation works on its
+    candidate members component by component: an axis of 3 (a matrix product, a reduction over
+    it) in the law is what made it slow inside a vmapped solve (benchmarks/truth_field_cost.py,
+    docs/benchmarks.md#truth-field-cost)."""
+    return u[..., 0], u[..., 1], u[..., 2]
 
 
 @jax.jit
@@ -93,11 +101,12 @@ def min_norm_solution(rows, rhs):
     until the pieces finish, so two batches solved at once on a 2-thread pool deadlock
     (docs/errors.md#hung-campaign).
     """
-    m = rows @ rows.T
-    det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
-    y0 = (m[1, 1] * rhs[0] - m[0, 1] * rhs[1]) / det
-    y1 = (m[0, 0] * rhs[1] - m[1, 0] * rhs[0]) / det
-    return rows[0] * y0 + rows[1] * y1
+    r0, r1 = rows[0], rows[1]
+    m00, m01, m11 = jnp.sum(r0 * r0), jnp.sum(r0 * r1), jnp.sum(r1 * r1)  # B B^T
+    det = m00 * m11 - m01 * m01
+    y0 = (m11 * rhs[0] - m01 * rhs[1]) / det
+    y1 = (m00 * rhs[1] - m01 * rhs[0]) / det
+    return r0 * y0 + r1 * y1
 
 
 class PotentialLimit(eqx.Module):
@@ -113,19 +122,26 @@ class PotentialLimit(eqx.Module):
     max_potential_V: jax.Array
 
 
-def _normalised_charge_sq(u, q_max, potential: PotentialLimit | None = None):
-    """max_i q_i^2 / q_max_i^2 of the charges realizing u; with a ``potential`` limit instead
-    max_i V_i^2 / V_max_i^2, V = E q; inf where u is not realizable. Both are invariant under
-    q -> -q, the sign that the products leave open."""
-    q12, q13, q23 = u[..., 0], u[..., 1], u[..., 2]
+def _normalised_charge_sq(q12, q13, q23, q_max, potential: PotentialLimit | None = None):
+    """max_i q_i^2 / q_max_i^2 of the charges realizing the products (Q12, Q13, Q23), given by
+    component; with a ``potential`` limit instead max_i V_i^2 / V_max_i^2, V = E q; inf where
+    they are not realizable (for the charges also where one is zero). Both are invariant under
+    q -> -q, the sign that the products leave open.
+
+    q_i^2 = u_a u_b / u_c = P / u_c^2 with P = Q12 Q13 Q23 > 0 (`_CHARGE_SQ`), so the charge
+    cost is P / min_i (u_c^2 q_max_i^2): one division, none where P <= 0 (NaN-free, so that a
+    reverse-mode gradient through an unused candidate is 0; docs/tuning.md).
+    """
     if potential is None:
-        q_sq = jnp.stack([q12 * q13 / q23, q12 * q23 / q13, q13 * q23 / q12], -1)
-        cost = jnp.max(jnp.abs(q_sq) / q_max**2, axis=-1)
-    else:
-        v = charges_from_products(u) @ potential.elastance.T
-        cost = jnp.max(v**2 / potential.max_potential_V**2, axis=-1)
-    ok = is_realizable(u) & jnp.isfinite(cost)
-    return jnp.where(ok, cost, jnp.inf)
+        prod = q12 * q13 * q23
+        least = jnp.minimum(
+            jnp.minimum((q23 * q_max[0]) ** 2, (q13 * q_max[1]) ** 2), (q12 * q_max[2]) ** 2
+        )
+        return jnp.where(prod > 0, prod / jnp.where(prod > 0, least, 1.0), jnp.inf)
+    u = jnp.stack([q12, q13, q23], -1)
+    v = charges_from_products(u) @ potential.elastance.T
+    cost = jnp.max(v**2 / potential.max_potential_V**2, axis=-1)
+    return jnp.where(is_realizable(u) & jnp.isfinite(cost), cost, jnp.inf)
 
 
 # charge pairs (q_i, q_j) and the products whose ratio is theirs: q_i^2 / q_j^2 = u_a^2 / u_b^2
@@ -160,7 +176,12 @@ def is_tension(u):
     repelled by both ends is pushed off the line (Earnshaw), pulled by both it is held like a bead
     on a string (docs/formation-keeping.md, "Middle craft").
     """
-    return (u[..., 0] < 0) & (u[..., 2] < 0) & (u[..., 1] > 0)
+    return _tension(*_components(u))
+
+
+def _tension(q12, q13, q23):
+    """`is_tension` of the products given by component."""
+    return (q12 < 0) & (q23 < 0) & (q13 > 0)
 
 
 #: Newton steps that move a charge candidate to the potentials' (`_potential_candidates`).
@@ -276,20 +297,21 @@ def min_max_charge_member(
                 edge = _potential_candidates(edge, p, n, potential, i, None)
             cands.append(edge)
     alpha = jnp.concatenate(cands)
-    u = p[None, :] + alpha[:, None] * n[None, :]
-    cost = _normalised_charge_sq(u, q_max, potential)
-    cost = jnp.where(jnp.isnan(alpha), jnp.inf, cost)
+    u = [p[k] + alpha * n[k] for k in range(3)]  # the candidates' products, by component
+    cost = _normalised_charge_sq(u[0], u[1], u[2], q_max, potential)  # inf where alpha is NaN
     best = jnp.argmin(cost)
+    if stiffness_row is not None:
+        stiffness = stiffness_row[0] * u[0] + stiffness_row[1] * u[1] + stiffness_row[2] * u[2]
     if prefer_tension:
-        held = is_tension(u)
+        held = _tension(*u)
         if stiffness_row is not None:
-            held = held & (u @ stiffness_row >= min_stiffness * (1 - 1e-9))
+            held = held & (stiffness >= min_stiffness * (1 - 1e-9))
         tension_cost = jnp.where(held, cost, jnp.inf)
         affordable = jnp.min(tension_cost) <= jnp.maximum(1.0, jnp.min(cost))
         best = jnp.where(affordable, jnp.argmin(tension_cost), best)
     if stiffness_row is not None:
         within = cost <= 1.0 + 1e-9
-        stiffest = jnp.argmax(jnp.where(within, u @ stiffness_row, -jnp.inf))
+        stiffest = jnp.argmax(jnp.where(within, stiffness, -jnp.inf))
         best = jnp.where(stiffen & jnp.any(within), stiffest, best)
     return alpha[best]
 
@@ -360,7 +382,7 @@ def allocate_charges(
         potential=potential,
     )
     u = u_p + alpha * n
-    j = _normalised_charge_sq(u, q_max, potential)
+    j = _normalised_charge_sq(u[0], u[1], u[2], q_max, potential)
     q = charges_from_products(u)
     q = jnp.where(jnp.linalg.norm(b) > 0, q, 0.0)
     fraction = jnp.where(j > 1.0, 1.0 / j, 1.0)
