@@ -103,8 +103,11 @@ def middle_offset_components(x, middle_offset):
         e_z = jnp.stack([jnp.sin(th) * jnp.cos(ps), jnp.sin(th) * jnp.sin(ps), jnp.cos(th)])
         return jnp.stack([e_y, e_z])
 
+    def project(basis_rows, v):  # basis_rows @ v, written out: no matrix product in the law
+        return basis_rows[:, 0] * v[0] + basis_rows[:, 1] * v[1] + basis_rows[:, 2] * v[2]
+
     e, e_dot = jax.jvp(basis, (x[:2],), (x[4:6],))
-    return jnp.concatenate([e @ r, e @ r_dot + e_dot @ r])
+    return jnp.concatenate([project(e, r), project(e, r_dot) + project(e_dot, r)])
 
 
 def length_loop_charges(t, x, ctx: ControlContext, l_ref, l_ref_dot):
