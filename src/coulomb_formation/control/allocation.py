@@ -32,10 +32,10 @@ def is_realizable(u):
 
 
 def _components(u):
-    """(Q12, Q13, Q23) of products u (..., 3) as three arrays (...). The allocation works on its
-    candidate members component by component: an axis of 3 (a matrix product, a reduction over
-    it) in the law is what made it slow inside a vmapped solve (benchmarks/truth_field_cost.py,
-    docs/benchmarks.md#truth-field-cost)."""
+    """(Q12, Q13, Q23) of products u (..., 3) as three arrays (...). The allocation evaluates its
+    candidate members component by component, with one division each and no matrix product over
+    an axis of 3: measured inside the vmapped safe solve of the truth model, 0.887 x the time of
+    the former array form (docs/benchmarks.md#truth-field-cost)."""
     return u[..., 0], u[..., 1], u[..., 2]
 
 
