@@ -512,7 +512,7 @@ def campaign_report(
     )
     used = ", ".join(f"{k} {v}" for k, v in rep.integrators.items())
     if unchecked := unchecked_runs(rep.integrators):
-        used += f" ({unchecked} unchecked: the scenario's [solver])"
+        used += f" ({unchecked} unchecked: the scenario's own solver)"
     table = Table(
         title=f"{store}: {rep.n_ok} ok, {rep.n_failed} failed, {rep.n_pending} pending"
         + (f"; integrators: {used}, {rep.n_resolved} re-solved" if used else "")
