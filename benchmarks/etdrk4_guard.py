@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from coulomb_formation.campaign import compute_batch, plan_for, sample
+from coulomb_formation.campaign import compute_batch, plan_for
 from coulomb_formation.campaign.plan import flat_field, jacobian, rest_state
 from coulomb_formation.integrators.etdrk4 import etdrk4_guarded_solve, etdrk4_solve
 from coulomb_formation.integrators.fixed import fixed_grid, grid_steps
@@ -67,11 +67,7 @@ def main() -> None:
         over = [f"output_dt_s={out_dt:g}", *README]
         sc = load_scenario("paper", over)
         plan, _ = plan_for(sc, args.batch)
-        values = sample(sc, 0, np.arange(args.batch))
-        inputs = [
-            jnp.asarray(v)
-            for v in plan.dispersed_inputs(np.stack([values[k] for k in plan.keys], 1))
-        ]
+        inputs = [jnp.asarray(v) for v in plan.sampled_inputs(0, np.arange(args.batch))]
         cases = {
             "former (unguarded, 1 s for 1200 s)": (fixed_grid(plan.ts, 1200, 1.0, plan.dt_s), 0),
             "guarded, before (0.5 s for 1200 s)": (fixed_grid(plan.ts, 1200, 0.5, plan.dt_s), 1),

@@ -98,8 +98,7 @@ def _paper_program(runs: int, method: str, rtol: float, atol: float):
 
     sc = load_scenario("paper", ["output_dt_s=600", *README])
     plan, _ = cp.plan_for(sc, runs)
-    vals = cp.sample(sc, 0, np.arange(runs))
-    inputs = plan.dispersed_inputs(np.stack([vals[k] for k in plan.keys], 1))
+    inputs = plan.sampled_inputs(0, np.arange(runs))
     consts = [jnp.asarray(v) for v in plan.leaves]
     ts = jnp.asarray(plan.ts)
     solver = {"dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8}[method]()

@@ -70,8 +70,7 @@ def main() -> None:
         sc = load_scenario("keeping", base + overrides)
         plan, _ = cp.plan_for(sc, 8)
         consts = [jnp.asarray(v) for v in plan.leaves]
-        values = cp.sample(sc, 0, np.arange(args.runs))
-        inputs = plan.dispersed_inputs(np.stack([values[k] for k in plan.keys], 1))
+        inputs = plan.sampled_inputs(0, np.arange(args.runs))
         return plan, consts, inputs, field_of
 
     def in_solver(plan, consts, field_of):

@@ -55,8 +55,7 @@ def main() -> None:
     base = ["output_dt_s=600", "formation.model=cartesian", f"duration_h={args.hours:g}"]
     sc = load_scenario("keeping", base)
     plan0, _ = cp.plan_for(sc, args.runs)
-    values = cp.sample(sc, 0, np.arange(args.runs))
-    inputs = plan0.dispersed_inputs(np.stack([values[k] for k in plan0.keys], 1))
+    inputs = plan0.sampled_inputs(0, np.arange(args.runs))
     ts = jnp.asarray(plan0.ts)
     days = args.runs * args.hours / 24
     print(f"{args.runs} truth-model keeping runs of {args.hours:g} h, outputs every 600 s; "

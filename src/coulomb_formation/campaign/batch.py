@@ -297,9 +297,7 @@ def compute_batch(scenario_toml: str, seed: int, batch_size: int, batch: int) ->
     plan, program = _cached(scenario_toml, batch_size)
     runs = np.arange(batch * batch_size, (batch + 1) * batch_size)
     values = sample(plan.scenario, seed, runs)
-    table = (
-        np.stack([values[k] for k in plan.keys], axis=1) if plan.keys else np.zeros((len(runs), 0))
-    )
+    table = plan.value_table(values, len(runs))
     solution: BatchSolution = program(plan.dispersed_inputs(table))
     labels = np.full(len(runs), plan.label, dtype=object)
     flagged = np.flatnonzero(~np.asarray(solution.trusted))

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from coulomb_formation.campaign.sampling import sample
 from coulomb_formation.integrators.fixed import (
     FIXED_METHODS,
     Segment,
@@ -307,6 +308,18 @@ class Plan:
     def varying_leaves(self) -> list[int]:
         """Indices of the leaves that dispersed keys write into."""
         return sorted({t.leaf for targets in self.targets for t in targets})
+
+    def value_table(self, values: dict[str, np.ndarray], n_runs: int) -> np.ndarray:
+        """(n_runs, len(keys)): the sampled ``values`` ({key: (n_runs,)}) in the order of `keys`,
+        the table that `batch_inputs` and `dispersed_inputs` take."""
+        if not self.keys:
+            return np.zeros((n_runs, 0))
+        return np.stack([values[k] for k in self.keys], axis=1)
+
+    def sampled_inputs(self, seed: int, runs: np.ndarray) -> list[np.ndarray]:
+        """The varying leaves of runs ``runs`` of the campaign of ``seed`` (`sampling.sample`,
+        `value_table`, `dispersed_inputs`): what a batch program takes."""
+        return self.dispersed_inputs(self.value_table(sample(self.scenario, seed, runs), len(runs)))
 
     def dispersed_inputs(self, values: np.ndarray) -> list[np.ndarray]:
         """The varying leaves for a batch, (B, ...) each (see `batch_inputs`)."""
