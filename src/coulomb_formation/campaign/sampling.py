@@ -7,6 +7,7 @@ keys are dispersed.
 
 from __future__ import annotations
 
+import functools
 import zlib
 
 import jax
@@ -27,18 +28,32 @@ def sample(scenario: Scenario, seed: int, runs) -> dict[str, np.ndarray]:
     Value of key k for run i: fold_in(fold_in(PRNGKey(seed), crc32(k)), i), then
     low + (high - low) U[0, 1) (uniform) or mean + std N(0, 1) (normal).
     """
-    runs = jnp.asarray(np.asarray(runs, dtype=np.uint32))
-    base = jax.random.PRNGKey(seed)
+    dists = scenario.dispersions
+    if not dists:
+        return {}
+    normal = tuple(isinstance(d, NormalDispersion) for d in dists.values())
+    streams = np.asarray([key_id(k) for k in dists], dtype=np.uint32)
+    unit = np.asarray(_unit_draws(seed, streams, np.asarray(runs, dtype=np.uint32), normal))
     out = {}
-    for key, dist in scenario.dispersions.items():
-        stream = jax.random.fold_in(base, key_id(key))
-        keys = jax.vmap(lambda i, s=stream: jax.random.fold_in(s, i))(runs)
+    for (key, dist), draws in zip(dists.items(), unit, strict=True):
         if isinstance(dist, UniformDispersion):
-            u = jax.vmap(lambda k: jax.random.uniform(k, dtype=jnp.float64))(keys)
-            values = dist.low + (dist.high - dist.low) * u
+            out[key] = dist.low + (dist.high - dist.low) * draws
         else:
             assert isinstance(dist, NormalDispersion)
-            z = jax.vmap(lambda k: jax.random.normal(k, dtype=jnp.float64))(keys)
-            values = dist.mean + dist.std * z
-        out[key] = np.asarray(values)
+            out[key] = dist.mean + dist.std * draws
     return out
+
+
+@functools.partial(jax.jit, static_argnames="normal")
+def _unit_draws(seed, streams, runs, normal: tuple[bool, ...]):
+    """(K, R) draws, N(0, 1) where ``normal[k]`` else U[0, 1), from the keys
+    fold_in(fold_in(PRNGKey(seed), streams[k]), runs[r]); one compiled program for all keys
+    (drawn op by op, the eager calls cost about 0.7 s of compilation in a fresh process)."""
+    base = jax.random.PRNGKey(seed)
+    rows = []
+    for k, is_normal in enumerate(normal):
+        stream = jax.random.fold_in(base, streams[k])
+        keys = jax.vmap(lambda i, s=stream: jax.random.fold_in(s, i))(runs)
+        draw = jax.random.normal if is_normal else jax.random.uniform
+        rows.append(jax.vmap(lambda key, d=draw: d(key, dtype=jnp.float64))(keys))
+    return jnp.stack(rows)
