@@ -207,6 +207,90 @@ def test_stiffen_takes_the_stiffest_member_within_the_limits(b, holds):
     assert float(c @ got) > float(c @ np.asarray(plain.products))
 
 
+@pytest.mark.parametrize(
+    "b",
+    [
+        -3 * GEO_MEAN_MOTION**2 * np.array([40.0, 30.0]) - 1e-6,
+        np.array([1e-6, 1e-6]),
+        np.array([1.1e-6, 1.8e-6]),
+    ],
+)
+def test_a_weight_between_0_and_1_takes_a_member_of_intermediate_stiffness(b):
+    """``stiffen`` = w in (0, 1) (the out-of-plane switch's boundary layer,
+    `formation_keeping.stiffening_weight`): the member u_w = (1 - w) u_0 + w u_1 of the usual
+    (w = 0) and the stiffest (w = 1) members where that is realizable within the limits (checked
+    here with numpy), else a member within the limits; the demand is met either way and the
+    stiffness c . u does not fall as w grows."""
+    from coulomb_formation.control.allocation import middle_stiffness_row
+
+    g = g_lengths(40.0, 30.0)
+    row = middle_stiffness_row(40.0, 30.0, COULOMB_CONSTANT_CODATA, 100.0, jnp.inf)
+    c = np.asarray(row)
+
+    def products(w):
+        a = allocate_charges(
+            jnp.asarray(g), jnp.asarray(b), Q_MAX, stiffness_row=row, min_stiffness=0.0, stiffen=w
+        )
+        return np.asarray(a.products), np.asarray(a.charges), float(a.fraction)
+
+    u0, u1 = products(0.0)[0], products(1.0)[0]
+    np.testing.assert_array_equal(u0, products(False)[0])
+    np.testing.assert_array_equal(u1, products(True)[0])
+    stiffness = [float(c @ u0)]
+    for w in (0.25, 0.5, 0.75):
+        u, q, fraction = products(w)
+        assert fraction == 1.0 and np.abs(q).max() <= Q_MAX * (1 + 1e-9)
+        np.testing.assert_allclose(g @ u, b, rtol=1e-8)
+        blend = (1 - w) * u0 + w * u1
+        q_sq = np.array([blend[0] * blend[1] / blend[2], blend[0] * blend[2] / blend[1],
+                         blend[1] * blend[2] / blend[0]])  # fmt: skip
+        if blend.prod() > 0 and q_sq.max() <= Q_MAX**2:
+            np.testing.assert_allclose(u, blend, rtol=1e-9, atol=1e-12 * np.abs(u1).max())
+        stiffness.append(float(c @ u))
+    stiffness.append(float(c @ u1))
+    assert np.all(np.diff(stiffness) >= -1e-9 * np.abs(stiffness).max())
+
+
+def test_a_weight_whose_blend_is_outside_the_limits_takes_the_nearest_member_within():
+    """Where the usual and the stiffest members lie in different islands of the family within
+    the limits (craft 2 of `keeping` on the truth model at 80.45 h of run 179 of
+    benchmarks/truth_steps.py: these are its g, b, q_max and c), a weight whose blend falls in
+    the gap takes the member within the limits nearest to the blend (a dense numpy scan of the
+    family), and the demand is still met."""
+    g = np.array([[113668.56390915992, 18556.037021970544, -101012.10128232786],
+                  [-56834.28195457996, 18556.037021970544, 202024.20256465572]])  # fmt: skip
+    b = np.array([7.403739214229799e-07, 6.849489609926377e-07])
+    q_max = 8.901200443544509e-06
+    row = jnp.asarray([-1429.2061066649005, 0.0, -3386.4089652722923])
+    least = 2.1269981719613128e-08
+
+    def member(w):
+        a = allocate_charges(jnp.asarray(g), jnp.asarray(b), q_max, stiffness_row=row,
+                             min_stiffness=least, stiffen=w)  # fmt: skip
+        return np.asarray(a.products), np.asarray(a.charges), float(a.fraction)
+
+    u_p = np.linalg.lstsq(g, b, rcond=None)[0]
+    n = np.cross(g[0], g[1])
+    alpha_of = lambda u: float((u - u_p) @ n / (n @ n))  # noqa: E731
+    a0, a1 = alpha_of(member(0.0)[0]), alpha_of(member(1.0)[0])
+    alpha = np.linspace(min(a0, a1) - 0.2 * abs(a1 - a0), max(a0, a1) + 0.2 * abs(a1 - a0), 400_001)
+    u = u_p[None, :] + alpha[:, None] * n[None, :]
+    q_sq = np.stack([u[:, 0] * u[:, 1] / u[:, 2], u[:, 0] * u[:, 2] / u[:, 1],
+                     u[:, 1] * u[:, 2] / u[:, 0]])  # fmt: skip
+    within = (u.prod(axis=1) > 0) & (q_sq.max(0) <= q_max**2)
+    gaps = 0
+    for w in np.linspace(0.05, 0.95, 19):
+        target = (1 - w) * a0 + w * a1
+        got, q, fraction = member(float(w))
+        assert fraction >= 1 - 1e-9 and np.abs(q).max() <= q_max * (1 + 1e-9)
+        np.testing.assert_allclose(g @ got, b, rtol=1e-8)
+        nearest = alpha[within][np.argmin(np.abs(alpha[within] - target))]
+        step = alpha[1] - alpha[0]
+        assert abs(alpha_of(got) - nearest) <= 2 * step
+        gaps += not within[np.argmin(np.abs(alpha - target))]
+    assert gaps >= 2  # the case has a gap between the two members' islands
+
+
 # --- the potential limit (docs/actuation.md, "What the law is told") --------------------------
 
 

@@ -120,6 +120,48 @@ def test_keeping_truth_model_middle_craft_stays_near_the_line(keeping_truth_run)
     assert float(undamped.middle_offset[-1]) > 2.0  # 3.2 m at 90 h, growing
 
 
+def test_stiffening_weight_is_the_switch_outside_its_boundary_layer():
+    """w = (1 + tanh(z z' / (band z^2))) / 2: 1 / 0 where |z'| is well above band |z| (z z' > 0 /
+    < 0), 1/2 at z' = 0, and the switch z z' > 0 itself with band 0 or z = 0."""
+    from coulomb_formation.control.formation_keeping import stiffening_weight
+
+    band = 0.1 * 7.29e-5
+    z = jnp.asarray([1e-3, 1e-3, -1e-3, -1e-3, 1e-3, 1e-3, 0.0])
+    z_dot = band * jnp.asarray([30.0, -30.0, 30.0, -30.0, 0.0, 0.5, 1.0]) * 1e-3
+    w = np.asarray(stiffening_weight(z, z_dot, band))
+    np.testing.assert_allclose(w[:4], [1.0, 0.0, 0.0, 1.0], atol=1e-12)
+    assert w[4] == 0.5
+    np.testing.assert_allclose(w[5], 0.5 * (1 + np.tanh(0.5)), rtol=1e-12)
+    assert w[6] == 0.0
+    np.testing.assert_array_equal(
+        np.asarray(stiffening_weight(z, z_dot, 0.0)), (np.asarray(z * z_dot) > 0).astype(float)
+    )
+
+
+@pytest.mark.slow
+def test_the_out_of_plane_switch_no_longer_chatters():
+    """Run 179 of the truth-model campaign of benchmarks/truth_steps.py (seed 0), at the safe
+    integrator's tolerances: with the switch alone (middle_switch_band = 0) its sliding mode at
+    80-84 h costs the run 19 386 steps, with the boundary layer 13 579 (measured); the run keeps
+    the middle craft on the line either way (docs/formation-keeping.md#sliding-mode)."""
+    run = TRUTH + [
+        "initial.l12=41.20140324797853",
+        "initial.theta=0.09523090489476571",
+        "solver.method=dopri8",
+        "solver.rtol=1e-9",
+        "solver.atol=1e-11",
+    ]
+    smooth = simulate(load_scenario("keeping", run))
+    switched = simulate(load_scenario("keeping", run + ["controller.middle_switch_band=0"]))
+    assert smooth.attrs["solver_steps"] < 0.8 * switched.attrs["solver_steps"]
+    for ds in (smooth, switched):
+        assert ds.attrs["status"] == "completed"
+        assert float(ds.middle_offset.max()) < 0.05
+        last = _last_hours(ds, 6)
+        assert float(np.abs(last.l12 - 40).max()) <= 0.5
+        assert float(np.abs(last.psi).max()) <= 0.01
+
+
 def test_middle_offset_components():
     """y, z: the offset on the in-plane normal (-sin psi, cos psi, 0) and on the out-of-plane
     normal (sin th cos psi, sin th sin psi, cos th) of the line; rates by central differences."""

@@ -253,6 +253,12 @@ def min_max_charge_member(
     of all. Where ``stiffen`` is true (and c is given), instead the member of largest stiffness
     c . u within the limits, if there is one: c . u is linear in alpha, so it lies on an edge of
     the budget, a root of u_a u_b = q_max_i^2 u_c (q_i^2 = q_max_i^2), six more candidates.
+    ``stiffen`` may be a weight w in [0, 1] (the out-of-plane switch's boundary layer,
+    `formation_keeping.stiffening_weight`): then the member alpha_w = (1 - w) alpha_0 + w alpha_1
+    between the usual (alpha_0) and the stiffest (alpha_1), of stiffness
+    (1 - w) K_0 + w K_1, where it is within the limits; where it is not (the two lie in
+    different islands of the family within the limits, whose ends are budget edges), the
+    candidate within the limits nearest to it (docs/formation-keeping.md#sliding-mode).
     With a ``potential`` limit (q_max then the charges that reach V_max alone, V_max_i / E_ii)
     the cost and "within the limits" are those of the potentials V = E q
     (`_normalised_charge_sq`), and the crossings and the budget edges are moved from the charges'
@@ -309,11 +315,19 @@ def min_max_charge_member(
         tension_cost = jnp.where(held, cost, jnp.inf)
         affordable = jnp.min(tension_cost) <= jnp.maximum(1.0, jnp.min(cost))
         best = jnp.where(affordable, jnp.argmin(tension_cost), best)
-    if stiffness_row is not None:
-        within = cost <= 1.0 + 1e-9
-        stiffest = jnp.argmax(jnp.where(within, stiffness, -jnp.inf))
-        best = jnp.where(stiffen & jnp.any(within), stiffest, best)
-    return alpha[best]
+    if stiffness_row is None or (isinstance(stiffen, bool | int | float) and not stiffen):
+        return alpha[best]
+    within = cost <= 1.0 + 1e-9
+    usual, stiffest = alpha[best], alpha[jnp.argmax(jnp.where(within, stiffness, -jnp.inf))]
+    # the member of stiffness (1 - w) K(usual) + w K(stiffest) (K is linear in alpha), if it is
+    # within the limits; else the nearest candidate that is (an edge of the budget)
+    w = jnp.asarray(stiffen, dtype=float)
+    target = (1.0 - w) * usual + w * stiffest
+    u_t = [p[k] + target * n[k] for k in range(3)]
+    target_within = _normalised_charge_sq(u_t[0], u_t[1], u_t[2], q_max, potential) <= 1.0 + 1e-9
+    nearest = alpha[jnp.argmin(jnp.where(within, jnp.abs(alpha - target), jnp.inf))]
+    blended = jnp.where(target_within | (w == 1.0), target, nearest)
+    return jnp.where((w > 0) & jnp.any(within), blended, usual)
 
 
 class Allocation(eqx.Module):
@@ -363,11 +377,12 @@ def allocate_charges(
     of `product_family`), take the realizable member whose largest |q_i| / q_max_i is smallest
     (`min_max_charge_member`; with ``prefer_tension``, one that keeps the middle craft pulled
     toward both ends when that is affordable; with ``stiffen``, the one holding the middle craft
-    on the line most stiffly within the limits). If even that member exceeds a limit, scale all
-    charges by 1/sqrt(J): the products, hence the achieved accelerations, are then the demanded
-    ones times fraction = 1/J < 1, in the demanded direction, with the most-loaded craft at its
-    limit. With a ``potential`` limit (`PotentialLimit`) the limits are |V_i| <= V_max_i on the
-    potentials V = E q instead (the scaling keeps the charges' ratios, so V scales with them).
+    on the line most stiffly within the limits, or with a weight in [0, 1] one in between). If
+    even that member exceeds a limit, scale all charges by 1/sqrt(J): the products, hence the
+    achieved accelerations, are then the demanded ones times fraction = 1/J < 1, in the demanded
+    direction, with the most-loaded craft at its limit. With a ``potential`` limit
+    (`PotentialLimit`) the limits are |V_i| <= V_max_i on the potentials V = E q instead (the
+    scaling keeps the charges' ratios, so V scales with them).
     """
     q_max = jnp.broadcast_to(jnp.asarray(q_max, dtype=float), (3,))
     u_p, n = product_family(g_lengths, b)

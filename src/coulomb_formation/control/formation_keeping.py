@@ -56,6 +56,13 @@ class LengthLoopSettings(pydantic.BaseModel):
         description="G: l12 - l23 reference shift per in-plane offset of the middle craft "
         "(truth model; Coriolis damping 2 W G)",
     )
+    middle_switch_band: float = pydantic.Field(
+        default=0.1,
+        ge=0,
+        description="boundary layer of the out-of-plane stiffness switch: the stiffest member's "
+        "weight goes from 0 to 1 over |z'| < band W |z| (truth model; 0: the switch on z z' > 0)",
+        json_schema_extra={"tunable": False},  # a regularisation of the law, not a gain
+    )
 
 
 class FormationKeepingSettings(LengthLoopSettings):
@@ -110,6 +117,22 @@ def middle_offset_components(x, middle_offset):
     return jnp.concatenate([project(e, r), project(e, r_dot) + project(e_dot, r)])
 
 
+def stiffening_weight(z, z_dot, rate_band):
+    """The stiffest member's weight in the allocation (`min_max_charge_member`'s ``stiffen``):
+    w = (1 + tanh(z z' / (rate_band z^2))) / 2, the switch "stiffest while |z| grows" (1 where
+    z z' > 0, else 0) smoothed over |z'| < rate_band |z| (rate_band in 1/s; 0: the switch).
+
+    The switch alone has a sliding mode (docs/formation-keeping.md#sliding-mode): where the
+    usual member is unstable out of plane it holds z' = 0 by switching at every solver step. The
+    boundary layer, like the length loops' xi s / (|s| + delta), replaces that chattering by a
+    member of intermediate stiffness, where one is within the limits.
+    """
+    grows = z * z_dot
+    scale = rate_band * z**2
+    smooth = 0.5 + 0.5 * jnp.tanh(grows / jnp.where(scale > 0, scale, 1.0))
+    return jnp.where(scale > 0, smooth, (grows > 0).astype(float))
+
+
 def length_loop_charges(t, x, ctx: ControlContext, l_ref, l_ref_dot):
     """Charges for the sliding-surface length loops tracking (l_ref, l_ref_dot).
 
@@ -133,7 +156,7 @@ def length_loop_charges(t, x, ctx: ControlContext, l_ref, l_ref_dot):
         shift = st["middle_damping"] * jnp.stack([y, -y])
         l_ref = l_ref + shift
         l_ref_dot = l_ref_dot + st["middle_damping"] * jnp.stack([y_dot, -y_dot])
-        growing = z * z_dot > 0
+        growing = stiffening_weight(z, z_dot, st["middle_switch_band"] * ctx.params.mean_motion)
     e = x[2:4] - l_ref
     e_dot = x[6:8] - l_ref_dot
     s = st["c"] * e + e_dot

@@ -162,9 +162,14 @@ def _smoothstep(u):
 
 
 def tunable_keys(scenario: Scenario) -> list[str]:
-    """The controller's continuous settings (float fields of its settings model)."""
+    """The controller's continuous settings (float fields of its settings model), less those
+    marked ``json_schema_extra={"tunable": False}`` (formation-keeping's middle_switch_band)."""
     model = get_controller(scenario.controller.name).settings_model
-    return [k for k, f in model.model_fields.items() if f.annotation is float]
+    return [
+        k
+        for k, f in model.model_fields.items()
+        if f.annotation is float and (f.json_schema_extra or {}).get("tunable", True)  # type: ignore[union-attr]
+    ]
 
 
 def _bound(model: type[pydantic.BaseModel], key: str, attrs: tuple[str, str], none: float):
