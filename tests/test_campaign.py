@@ -291,8 +291,8 @@ def test_safe_solver_scales_with_the_guarantee():
 
     keeping, paper = safe_solver(load_scenario("keeping")), safe_solver(load_scenario("paper"))
     assert keeping.method == paper.method == SAFE_METHOD
-    assert keeping.rtol == pytest.approx(1e-9) and keeping.atol <= 1e-2 * keeping.rtol
-    assert paper.rtol == pytest.approx(1e-10)  # the paper's guarantee is 1e-6 rad, 1e-6 m
+    assert keeping.rtol == pytest.approx(1e-8) and keeping.atol <= 1e-2 * keeping.rtol
+    assert paper.rtol == pytest.approx(1e-9)  # the paper's guarantee is 1e-6 rad, 1e-6 m
     tight = load_scenario("keeping", ["solver.rtol=1e-12", "solver.atol=1e-14"])
     assert safe_solver(tight).rtol == 1e-12 and safe_solver(tight).atol == 1e-14
 

@@ -100,9 +100,12 @@ SAFE_METHOD = "dopri8"
 SAFE_LABEL = f"safe-{SAFE_METHOD}"
 #: Its rtol for a guarantee of 1e-6 rad and 1e-6 m (the paper's), scaled with the guarantee
 #: (`safe_solver`): measured on 8 dispersed truth-model `keeping` runs of 96 h against Dopri8 at
-#: rtol 1e-12, rtol 1e-9 (the default guarantee's, 1e-5 rad) is 1.6e-6 rad and 2.5e-4 m off,
-#: 1e-8 is 1.9e-5 rad off (benchmarks/truth_integrators.py).
-SAFE_RTOL_PER_MICRO = 1e-10
+#: rtol 1e-12 (benchmarks/truth_integrators.py), rtol 1e-8 (the default guarantee's, 1e-5 rad)
+#: is 1.6e-7 rad and 4.0e-5 m off, 0.04 x the guarantee, and 1e-9 0.0034 x. (Before the
+#: boundary layer of formation-keeping's out-of-plane switch, docs/formation-keeping.md
+#: #sliding-mode, the chattering magnified local errors: 1e-8 was 1.9e-5 rad off, 1e-9
+#: 1.6e-6 rad, and this was 1e-10.)
+SAFE_RTOL_PER_MICRO = 1e-9
 
 
 def safe_solver(scenario: Scenario) -> Solver:
