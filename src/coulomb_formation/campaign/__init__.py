@@ -38,10 +38,10 @@ changes the program (solver, controller.name, ...) cannot be dispersed. Four int
 * ``adaptive``: the scenario's ``[solver]`` (diffrax PID step control, `simulation.solve`) under
   vmap; lanes step in lockstep until the slowest finishes (its runs are as accurate as that
   solver's tolerances: not checked against the guarantee below).
-* ``safe`` (the truth model's choice): adaptive Dopri8 under vmap at rtol 1e-10 per 1e-6 of the
-  guarantee below (`plan.safe_solver`), the integrator that also re-solves flagged runs. The truth
-  model carries a fixed grid's local errors to 270 times the guarantee at 96 h, so that no fixed
-  grid at its stability limit meets the guarantee there
+* ``safe`` (the truth model's choice): adaptive Dopri8 under vmap at rtol 1e-9 per 1e-6 of the
+  guarantee below (`plan.safe_solver`), the integrator that also re-solves flagged runs. On the
+  truth model a fixed grid's carried error estimate exceeds the guarantee over 96 h (1.5 times it
+  at 96 h), so that no fixed grid at its stability limit can certify it there
   (docs/monte-carlo.md#truth-model-integrator).
 
 ``auto`` (the default) picks one per scenario (`plan.choose_integrator`). Every ``fixed`` and

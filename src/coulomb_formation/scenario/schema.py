@@ -414,7 +414,7 @@ class Campaign(_Section):
     ``dt_s`` None: 300 s
     (at most ``output_dt_s``).
     ``"adaptive"``: the scenario's ``[solver]`` (diffrax PID step control), vmapped.
-    ``"safe"``: adaptive Dopri8 at rtol 1e-10 per 1e-6 of the guarantee below (1e-9 for the
+    ``"safe"``: adaptive Dopri8 at rtol 1e-9 per 1e-6 of the guarantee below (1e-8 for the
     default 1e-5 rad; `campaign.plan.safe_solver`), vmapped.
     Accuracy: a run stored ``ok`` by ``fixed`` or ``exponential`` has a global error estimate at
     every sample within ``error_angle_rad`` (angles) and ``error_length_m`` (lengths, positions);
