@@ -32,10 +32,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-README = [
-    'dispersions."initial.l12"={dist="uniform",low=40.5,high=41.5}',
-    'dispersions."initial.theta"={dist="normal",mean=0.1,std=0.01}',
-]
+from keeping_campaign import README  # noqa: E402 (the README's dispersions)
+
 WINDOW_H = 4.0
 
 

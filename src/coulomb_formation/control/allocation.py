@@ -122,6 +122,11 @@ class PotentialLimit(eqx.Module):
     max_potential_V: jax.Array
 
 
+def _member(p, n, alpha):
+    """The products (Q12, Q13, Q23) of the family members p + alpha n, by component."""
+    return p[0] + alpha * n[0], p[1] + alpha * n[1], p[2] + alpha * n[2]
+
+
 def _normalised_charge_sq(q12, q13, q23, q_max, potential: PotentialLimit | None = None):
     """max_i q_i^2 / q_max_i^2 of the charges realizing the products (Q12, Q13, Q23), given by
     component; with a ``potential`` limit instead max_i V_i^2 / V_max_i^2, V = E q; inf where
@@ -303,7 +308,7 @@ def min_max_charge_member(
                 edge = _potential_candidates(edge, p, n, potential, i, None)
             cands.append(edge)
     alpha = jnp.concatenate(cands)
-    u = [p[k] + alpha * n[k] for k in range(3)]  # the candidates' products, by component
+    u = _member(p, n, alpha)  # the candidates' products, by component
     cost = _normalised_charge_sq(u[0], u[1], u[2], q_max, potential)  # inf where alpha is NaN
     best = jnp.argmin(cost)
     if stiffness_row is not None:
@@ -323,10 +328,10 @@ def min_max_charge_member(
     # within the limits; else the nearest candidate that is (an edge of the budget)
     w = jnp.asarray(stiffen, dtype=float)
     target = (1.0 - w) * usual + w * stiffest
-    u_t = [p[k] + target * n[k] for k in range(3)]
-    target_within = _normalised_charge_sq(u_t[0], u_t[1], u_t[2], q_max, potential) <= 1.0 + 1e-9
+    t12, t13, t23 = _member(p, n, target)
+    target_within = _normalised_charge_sq(t12, t13, t23, q_max, potential) <= 1.0 + 1e-9
     nearest = alpha[jnp.argmin(jnp.where(within, jnp.abs(alpha - target), jnp.inf))]
-    blended = jnp.where(target_within | (w == 1.0), target, nearest)
+    blended = jnp.where(target_within, target, nearest)
     return jnp.where((w > 0) & jnp.any(within), blended, usual)
 
 

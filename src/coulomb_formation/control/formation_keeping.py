@@ -150,13 +150,13 @@ def length_loop_charges(t, x, ctx: ControlContext, l_ref, l_ref_dot):
     docs/formation-keeping.md, "The middle craft on the truth model".
     """
     st = ctx.settings
-    growing = False
+    stiffen = False
     if ctx.middle_offset is not None:
         y, z, y_dot, z_dot = middle_offset_components(x, ctx.middle_offset)
         shift = st["middle_damping"] * jnp.stack([y, -y])
         l_ref = l_ref + shift
         l_ref_dot = l_ref_dot + st["middle_damping"] * jnp.stack([y_dot, -y_dot])
-        growing = stiffening_weight(z, z_dot, st["middle_switch_band"] * ctx.params.mean_motion)
+        stiffen = stiffening_weight(z, z_dot, st["middle_switch_band"] * ctx.params.mean_motion)
     e = x[2:4] - l_ref
     e_dot = x[6:8] - l_ref_dot
     s = st["c"] * e + e_dot
@@ -174,7 +174,7 @@ def length_loop_charges(t, x, ctx: ControlContext, l_ref, l_ref_dot):
         prefer_tension=True,
         stiffness_row=row,
         min_stiffness=least,
-        stiffen=growing,
+        stiffen=stiffen,
         potential=ctx.potential_limit,
     ).charges
 
